@@ -1,1 +1,36 @@
-//! placeholder
+//! Run configuration and scenarios of rsm-hil: a strict TOML schema with validation.
+//!
+//! - [`Config`] ([`Config::load`]): one file describes a run; `config/default.toml` is the
+//!   paper's setup and documents every key with its meaning, unit and valid range.
+//! - [`Scenario`] ([`Scenario::load_by_name_or_path`]): the torque and speed profile.
+//! - [`ConfigError`]: every message names the file, the full dotted key and the reason,
+//!   e.g. `config/x.toml: plant.dc_link.capacitance_f = 0: must be > 0`.
+//!
+//! Unknown keys, wrong types, NaN or infinite values and out-of-range values are errors.
+//! Enumerations are lowercase strings. Every key may be left out; it then takes its
+//! default (the value in `config/default.toml`).
+
+mod check;
+mod config;
+pub mod controller;
+mod error;
+mod parse;
+pub mod plant;
+pub mod run;
+mod scenario;
+
+pub use config::{Config, MachineConfig};
+pub use controller::{
+    ControllerConfig, ControllerKind, EkfConfig, ModelConfig, NmpcConfig, PiConfig,
+    ReferencesConfig, TerminalCost,
+};
+pub use error::{ConfigError, Location, Problem};
+pub use plant::{
+    DcLinkConfig, FluxInterpolation, LoadMachineConfig, PlantConfig, SensorsConfig, ShaftConfig,
+    StartConfig, StartMode, VsiModel,
+};
+pub use run::{
+    ControllerWaitConfig, MissPolicy, RealtimeConfig, RecordingConfig, RunConfig, RunMode,
+    WaitStrategy,
+};
+pub use scenario::Scenario;

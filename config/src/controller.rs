@@ -1,0 +1,287 @@
+//! `[controller]`: the RSM current controller, NMPC + EKF or the PI baseline
+//! (authors-simulation §2 and §4, paper eqs. 14, 17-18).
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::check::Checker;
+
+/// Which current controller runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// CS-NMPC (eq. 14, RTI) with the offset-free EKF (eqs. 17-18).
+    Nmpc,
+    /// Gain-scheduled nonlinear PI with anti-windup (authors §2).
+    Pi,
+}
+
+/// Terminal cost of the OCP (eq. 14).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TerminalCost {
+    /// The LQR (DARE) cost of the dynamics linearised at the origin, with the stage weights
+    /// at the shooting interval (authors §4.4: W_N = 87 in the code's scaling).
+    Lqr,
+    /// `terminal_weight_flux` * I on the flux.
+    Explicit,
+}
+
+/// `[controller]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Default `nmpc` (the authors' saved model, §1.4).
+    pub kind: ControllerKind,
+    /// `[controller.model]`.
+    pub model: ModelConfig,
+    /// `[controller.nmpc]`.
+    pub nmpc: NmpcConfig,
+    /// `[controller.ekf]`.
+    pub ekf: EkfConfig,
+    /// `[controller.pi]`.
+    pub pi: PiConfig,
+    /// `[controller.references]`.
+    pub references: ReferencesConfig,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            kind: ControllerKind::Nmpc,
+            model: ModelConfig::default(),
+            nmpc: NmpcConfig::default(),
+            ekf: EkfConfig::default(),
+            pi: PiConfig::default(),
+            references: ReferencesConfig::default(),
+        }
+    }
+}
+
+/// `[controller.model]`: the prediction model of the NMPC and the EKF (eq. 3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// Stator resistance of the model in ohm, in (0, 100]. Default 0.4: deliberately not
+    /// the plant's 0.45 (authors §3.3); the EKF's disturbance states absorb the mismatch.
+    pub stator_resistance_ohm: f64,
+    /// The grey-box flux fit (eqs. 4-9), TOML; relative to the configuration file's
+    /// directory. Default `greybox_fit.toml`. Must exist when `kind = "nmpc"`.
+    pub flux_fit_file: PathBuf,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            stator_resistance_ohm: 0.4,
+            flux_fit_file: PathBuf::from("greybox_fit.toml"),
+        }
+    }
+}
+
+/// `[controller.nmpc]`: the OCP (eq. 14) and its RTI solution.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NmpcConfig {
+    /// Number of shooting intervals N, in 1..=20. Default 2.
+    pub shooting_intervals: usize,
+    /// Prediction horizon T_h in s, in (0, 1]. Default 0.0032 (1.6 ms intervals, "oversampled").
+    pub horizon_s: f64,
+    /// Stage weight on the flux error in 1/(Wb^2 s), in (0, 1e12], scaled by T_h/(2N) as in
+    /// the paper. Default 312.5.
+    pub stage_weight_flux: f64,
+    /// Stage weight on the voltage error in 1/(V^2 s), in (0, 1e12], scaled as above. Default 1e-4.
+    pub stage_weight_voltage: f64,
+    /// Terminal cost: `lqr` (default) or `explicit`.
+    pub terminal_cost: TerminalCost,
+    /// Terminal weight on the flux error in 1/Wb^2, in [0, 1e12]; required when
+    /// `terminal_cost = "explicit"`, not allowed otherwise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub terminal_weight_flux: Option<f64>,
+    /// Newton iterations on the collocation equations (GL2) and the algebraic i(psi), in 1..=100. Default 10.
+    pub newton_max_iterations: usize,
+    /// Newton stops when the residual's infinity norm is below this, in Wb, in (0, 1]. Default 1e-10.
+    pub newton_tolerance: f64,
+    /// Active-set iterations of the QP solver per sample, in 1..=1000. Default 50.
+    pub qp_max_iterations: usize,
+    /// Add the 6-facet dq safety hexagon circumscribing the disk (authors §4.4). Default `true`.
+    pub safety_hexagon: bool,
+    /// Constrain u'u <= (u_dc/sqrt(3))^2 (SCQP, authors §4.4). Default `true`.
+    pub disk_constraint: bool,
+}
+
+impl Default for NmpcConfig {
+    fn default() -> Self {
+        Self {
+            shooting_intervals: 2,
+            horizon_s: 0.0032,
+            stage_weight_flux: 312.5,
+            stage_weight_voltage: 1e-4,
+            terminal_cost: TerminalCost::Lqr,
+            terminal_weight_flux: None,
+            newton_max_iterations: 10,
+            newton_tolerance: 1e-10,
+            qp_max_iterations: 50,
+            safety_hexagon: true,
+            disk_constraint: true,
+        }
+    }
+}
+
+/// `[controller.ekf]`: the offset-free EKF (eqs. 17-18, authors §4.3). State
+/// (psi_d, psi_q, v_d, v_q) in (Wb, Wb, V, V); the covariances in these units squared.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EkfConfig {
+    /// Diagonal of the process-noise covariance W, each in (0, 1e12]. Default [1e-2, 1e-2, 1e4, 1e4].
+    pub process_noise_diag: [f64; 4],
+    /// Diagonal of the measurement-noise covariance V (flux pseudo-measurement), each in (0, 1e12]. Default [2, 2].
+    pub measurement_noise_diag: [f64; 2],
+    /// Diagonal of the initial covariance P0, each in (0, 1e12]. Default = W.
+    pub initial_covariance_diag: [f64; 4],
+    /// Predict to the instant the new voltage starts (one period later, eq. 11) instead of
+    /// the sampling instant. Default `false` (authors: not compensated).
+    pub delay_compensation: bool,
+}
+
+impl Default for EkfConfig {
+    fn default() -> Self {
+        Self {
+            process_noise_diag: [1e-2, 1e-2, 1e4, 1e4],
+            measurement_noise_diag: [2.0, 2.0],
+            initial_covariance_diag: [1e-2, 1e-2, 1e4, 1e4],
+            delay_compensation: false,
+        }
+    }
+}
+
+/// `[controller.pi]`: the gain-scheduled PI baseline (authors §2), per axis
+/// k_p,x = bandwidth * L_xy(i), constant k_i.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PiConfig {
+    /// Closed-loop bandwidth omega_c in rad/s, in (0, 1e5]. Default 500 (1000 halved).
+    pub bandwidth_rad_s: f64,
+    /// Integral gain in V/(A s), in [0, 1e7]. Default 225 (= 500 * 0.45).
+    pub integral_gain_v_per_a_s: f64,
+    /// Stator resistance of the PI's design in ohm, in (0, 100]. Default 0.45.
+    pub stator_resistance_ohm: f64,
+}
+
+impl Default for PiConfig {
+    fn default() -> Self {
+        Self {
+            bandwidth_rad_s: 500.0,
+            integral_gain_v_per_a_s: 225.0,
+            stator_resistance_ohm: 0.45,
+        }
+    }
+}
+
+/// `[controller.references]`: torque -> current -> flux and voltage references (authors §4.2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ReferencesConfig {
+    /// Points of the MTPA table, in 3..=10001. Default 41.
+    pub mtpa_points: usize,
+    /// The MTPA table spans [-max, max] in N m, in (0, 1e4]. Default 72.21.
+    pub mtpa_max_torque_nm: f64,
+    /// Filter of the speed the controller uses, in s, in [0, 10]. Default 0 (the exact
+    /// encoder speed, as the authors).
+    pub speed_filter_time_constant_s: f64,
+}
+
+impl Default for ReferencesConfig {
+    fn default() -> Self {
+        Self {
+            mtpa_points: 41,
+            mtpa_max_torque_nm: 72.21,
+            speed_filter_time_constant_s: 0.0,
+        }
+    }
+}
+
+impl ControllerConfig {
+    /// Range checks of `[controller]` and its subsections.
+    pub(crate) fn check(&self, checker: &mut Checker) {
+        checker.section("controller.model").positive(
+            "stator_resistance_ohm",
+            self.model.stator_resistance_ohm,
+            100.0,
+        );
+        self.nmpc.check(checker);
+        self.ekf.check(checker);
+        let mut s = checker.section("controller.pi");
+        s.positive("bandwidth_rad_s", self.pi.bandwidth_rad_s, 1e5);
+        s.non_negative(
+            "integral_gain_v_per_a_s",
+            self.pi.integral_gain_v_per_a_s,
+            1e7,
+        );
+        s.positive(
+            "stator_resistance_ohm",
+            self.pi.stator_resistance_ohm,
+            100.0,
+        );
+        let mut s = checker.section("controller.references");
+        s.int_range("mtpa_points", self.references.mtpa_points as u64, 3, 10001);
+        s.positive(
+            "mtpa_max_torque_nm",
+            self.references.mtpa_max_torque_nm,
+            1e4,
+        );
+        s.non_negative(
+            "speed_filter_time_constant_s",
+            self.references.speed_filter_time_constant_s,
+            10.0,
+        );
+    }
+}
+
+impl NmpcConfig {
+    fn check(&self, checker: &mut Checker) {
+        let mut s = checker.section("controller.nmpc");
+        s.int_range("shooting_intervals", self.shooting_intervals as u64, 1, 20);
+        s.positive("horizon_s", self.horizon_s, 1.0);
+        s.positive("stage_weight_flux", self.stage_weight_flux, 1e12);
+        s.positive("stage_weight_voltage", self.stage_weight_voltage, 1e12);
+        match (self.terminal_cost, self.terminal_weight_flux) {
+            (TerminalCost::Explicit, Some(weight)) => {
+                s.non_negative("terminal_weight_flux", weight, 1e12);
+            }
+            (TerminalCost::Explicit, None) => s.problem(
+                "terminal_weight_flux",
+                "(missing)",
+                "required when controller.nmpc.terminal_cost = \"explicit\"",
+            ),
+            (TerminalCost::Lqr, Some(weight)) => s.problem(
+                "terminal_weight_flux",
+                crate::check::fmt_f64(weight),
+                "only allowed when controller.nmpc.terminal_cost = \"explicit\"",
+            ),
+            (TerminalCost::Lqr, None) => {}
+        }
+        s.int_range(
+            "newton_max_iterations",
+            self.newton_max_iterations as u64,
+            1,
+            100,
+        );
+        s.positive("newton_tolerance", self.newton_tolerance, 1.0);
+        s.int_range("qp_max_iterations", self.qp_max_iterations as u64, 1, 1000);
+    }
+}
+
+impl EkfConfig {
+    fn check(&self, checker: &mut Checker) {
+        let mut s = checker.section("controller.ekf");
+        s.positive_each("process_noise_diag", &self.process_noise_diag, 1e12);
+        s.positive_each("measurement_noise_diag", &self.measurement_noise_diag, 1e12);
+        s.positive_each(
+            "initial_covariance_diag",
+            &self.initial_covariance_diag,
+            1e12,
+        );
+    }
+}

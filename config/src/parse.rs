@@ -1,0 +1,50 @@
+//! Strict TOML parsing with full dotted key paths in every error.
+
+use std::path::Path;
+
+use serde::de::DeserializeOwned;
+
+use crate::error::{ConfigError, Location};
+
+/// Reads `path` as UTF-8 text.
+pub(crate) fn read_text(path: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path).map_err(|reason| ConfigError::Read {
+        path: path.to_path_buf(),
+        reason,
+    })
+}
+
+/// Parses `text` (the contents of `path`) into `T`. Unknown keys, wrong types and unknown
+/// enum variants are [`ConfigError::Schema`] errors naming the full dotted key.
+pub(crate) fn parse_toml<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, ConfigError> {
+    let deserializer = toml::Deserializer::parse(text).map_err(|err| ConfigError::Syntax {
+        path: path.to_path_buf(),
+        location: err.span().map(|span| Location::of_offset(text, span.start)),
+        message: err.message().trim().to_owned(),
+    })?;
+    serde_path_to_error::deserialize(deserializer).map_err(|err| {
+        let key = err.path().to_string();
+        let inner = err.into_inner();
+        ConfigError::Schema {
+            path: path.to_path_buf(),
+            location: inner
+                .span()
+                .map(|span| Location::of_offset(text, span.start)),
+            key: if key == "." {
+                "(top level)".to_owned()
+            } else {
+                key
+            },
+            message: readable(inner.message().trim()),
+        }
+    })
+}
+
+/// Serde names the Rust type a section deserialises to (`expected struct PlantConfig`);
+/// the user wrote TOML, where it is a table.
+fn readable(message: &str) -> String {
+    match message.split_once("expected struct ") {
+        Some((before, _)) => format!("{before}expected a table"),
+        None => message.to_owned(),
+    }
+}
