@@ -23,12 +23,41 @@ enum Command {
     /// Validate and print configuration files.
     #[command(subcommand)]
     Config(commands::config::ConfigCommand),
+    /// Fit the grey-box flux model (eqs. 4-8) to the FEM maps (eq. 9).
+    ///
+    /// Fits Psi_d and Psi_q independently on the FEM grid by Levenberg-Marquardt with the
+    /// exact parameter Jacobian, from 24 deterministic starts per axis, with the bounds
+    /// c0, c1, c2 >= 0 (monotone in the own current). Prints theta_d and theta_q as
+    /// (c0 [Wb*A], c1 [1/A], c2 [H], sigma [A]), the RMS and largest absolute error per axis
+    /// over the grid, iterations, gradient norms and active bounds, and checks on a 401 x 401
+    /// grid over the table that L_dd, L_qq and det(d psi / d i) are positive, so that
+    /// psi = Psi(i) has a unique solution there. Exits with an error, writing nothing, if a
+    /// fit did not converge or the check fails.
+    FitFlux(commands::fit_flux::FitFluxArgs),
+    /// Print the MTPA table (minimum-current operating points per torque) of the FEM map.
+    ///
+    /// For each of N torques evenly spaced over [-NM, NM]: the current of least magnitude
+    /// that produces exactly that torque (eq. 2) on the C1-smooth (bicubic Hermite) FEM
+    /// flux map, with i_d >= 0, and its flux psi(i). Found by constrained optimisation (the
+    /// torque equation solved exactly along each current angle, the optimality condition
+    /// "i parallel to grad m" solved by Brent's method), not by a grid search.
+    Mtpa(commands::mtpa::MtpaArgs),
+    /// Print the voltage-limited speed (eqs. 19-20) of the MTPA point of a torque.
+    ///
+    /// Computes the MTPA point of the torque on the smooth FEM map, its flux
+    /// psi_ref = psi(i_ref), the largest electrical speed omega with
+    /// |R_s i_ref + omega J psi_ref| <= u_dc/sqrt(3) (eq. 19; the larger root of eq. 20) and
+    /// omega_m* = omega / n_p.
+    SpeedLimit(commands::speed_limit::SpeedLimitArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Config(command) => commands::config::run(command),
+        Command::FitFlux(args) => commands::fit_flux::run(args),
+        Command::Mtpa(args) => commands::mtpa::run(args),
+        Command::SpeedLimit(args) => commands::speed_limit::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,12 +1,17 @@
 //! One module per subcommand of `rsm-hil`.
 
 pub mod config;
+pub mod fit_flux;
+pub mod mtpa;
+pub mod speed_limit;
 
 /// Exit code for an error: 2 when the cause is bad input (a configuration, data or input
 /// file the user supplied), 1 otherwise.
 pub fn exit_code(err: &anyhow::Error) -> u8 {
     let bad_input = err.chain().any(|cause| {
-        cause.is::<rsm_config::ConfigError>() || cause.is::<rsm_machine::fem::MachineDataError>()
+        cause.is::<rsm_config::ConfigError>()
+            || cause.is::<rsm_machine::fem::MachineDataError>()
+            || cause.is::<rsm_machine::greybox::GreyBoxFileError>()
     });
     if bad_input { 2 } else { 1 }
 }
