@@ -1,0 +1,239 @@
+//! The CS-NMPC of eq. 14 solved by the real-time iteration (RTI), one SQP step per sample.
+//!
+//! # The OCP (eq. 14)
+//!
+//! States `psi_i` (flux, Wb), controls `u_i` (dq voltage, V), parameters `omega_el`, the
+//! disturbance `v` and `u_dc` held constant over the horizon `T_h`, `N` shooting intervals
+//! of `dt = T_h / N`:
+//!
+//! ```text
+//! min  T_h/(2N) sum_{i<N} ( q |psi_i - psi_ref|^2 + r |u_i - u_ref|^2 ) + 1/2 |psi_N - psi_ref|^2_{W_N}
+//! s.t. psi_0 = psi_est,   psi_{i+1} = g(psi_i, u_i; omega, v),
+//!      u_i'u_i <= (u_dc/sqrt3)^2,   C u_i <= c(u_dc)             (i = 0..N-1)
+//! ```
+//!
+//! with `W = blkdiag(q I, r I)` (paper: `q = 312.5`, `r = 1e-4`), `g` one Gauss-Legendre
+//! (order 2) collocation step of the flux DAE (eq. 3, [`crate::collocation`]) per interval,
+//! `W_N` the LQR cost of the model linearised at the origin ([`riccati`]) or explicit, and
+//! `C, c` the dq safety hexagon of [`rsm_inverter::safety_hexagon_dq`].
+//!
+//! # SQP subproblem (eqs. 15-16) and condensing
+//!
+//! Around the iterate `(psi_bar, u_bar, mu)` the QP (15) has the dynamics
+//! `dpsi_{i+1} = A_i dpsi_i + B_i du_i + c_i` (GL2 sensitivities, defects `c_i`), the
+//! Gauss-Newton Hessian `blkdiag(dt q I, dt r I + 2 mu_i I)` (the disk's curvature weighted
+//! by its multiplier: SCQP, [`ocp`]), the linearised disk
+//! `|u_bar|^2 + 2 u_bar' du <= (u_dc/sqrt3)^2` and the hexagon `C du <= c - C u_bar`. It is
+//! condensed densely onto the `2N` control increments ([`condensing`]) and solved by the
+//! active-set solver of [`crate::qp`].
+//!
+//! # RTI ([`rti`])
+//!
+//! [`RtiSolver::feedback`] inserts the state estimate and the sample's parameters and
+//! references (an affine update of the condensed gradient and the constraint offsets only),
+//! solves one QP, takes the full SQP step and returns `u_0`. [`RtiSolver::prepare`] runs
+//! after the actuation is sent: shifts the iterate by one sampling period, linearises
+//! (collocation), builds and factorises the condensed Hessian and the constraint rows.
+
+pub mod condensing;
+pub mod ocp;
+pub mod riccati;
+pub mod rti;
+
+use nalgebra::Vector2;
+
+use crate::collocation::{CollocationError, CollocationSetupError, NewtonSettings};
+use crate::qp::{QpError, QpSettings};
+
+pub use rti::RtiSolver;
+
+/// Largest supported number of shooting intervals.
+pub const MAX_SHOOTING_INTERVALS: usize = 100;
+
+/// Terminal weight `W_N` of eq. 14.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TerminalWeight {
+    /// The cost-to-go of the discrete LQR (Riccati iteration to convergence) of the model
+    /// linearised at the origin (`i = 0`, `psi = 0`, `u = 0`, `omega = 0`, `v = 0`) with the
+    /// stage weights `dt q I`, `dt r I` of the OCP, discretised by the same GL2 step `dt`.
+    Lqr,
+    /// `W_N = w I` with this `w` in 1/Wb^2.
+    Explicit(f64),
+}
+
+/// Settings of the NMPC and its RTI.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NmpcSettings {
+    /// Number of shooting intervals `N` (1..=[`MAX_SHOOTING_INTERVALS`]).
+    pub shooting_intervals: usize,
+    /// Prediction horizon `T_h` in s.
+    pub horizon_s: f64,
+    /// Sampling period `T_s` in s: the RTI preparation shifts the iterate by this much.
+    pub sample_period_s: f64,
+    /// Stage weight `q` on the flux error in 1/(Wb^2 s) (with the `T_h/(2N)` factor).
+    pub stage_weight_flux: f64,
+    /// Stage weight `r` on the voltage error in 1/(V^2 s) (with the `T_h/(2N)` factor).
+    pub stage_weight_voltage: f64,
+    /// The terminal weight.
+    pub terminal: TerminalWeight,
+    /// Newton settings of the collocation solves.
+    pub newton: NewtonSettings,
+    /// Settings of the QP solver (iteration cap per sample).
+    pub qp: QpSettings,
+    /// Add the 6 facets of the dq safety hexagon on every stage.
+    pub safety_hexagon: bool,
+    /// Add the disk `u'u <= (u_dc/sqrt3)^2` on every stage (SCQP).
+    pub disk_constraint: bool,
+}
+
+impl NmpcSettings {
+    /// The settings of `[controller.nmpc]` for the sampling period `sample_period_s`; the
+    /// Newton step limit and line search and the QP tolerances keep their defaults.
+    pub fn from_config(config: &rsm_config::NmpcConfig, sample_period_s: f64) -> Self {
+        let terminal = match (config.terminal_cost, config.terminal_weight_flux) {
+            (rsm_config::TerminalCost::Explicit, Some(w)) => TerminalWeight::Explicit(w),
+            (rsm_config::TerminalCost::Explicit, None) => TerminalWeight::Explicit(f64::NAN),
+            (rsm_config::TerminalCost::Lqr, _) => TerminalWeight::Lqr,
+        };
+        Self {
+            shooting_intervals: config.shooting_intervals,
+            horizon_s: config.horizon_s,
+            sample_period_s,
+            stage_weight_flux: config.stage_weight_flux,
+            stage_weight_voltage: config.stage_weight_voltage,
+            terminal,
+            newton: NewtonSettings {
+                max_iterations: u32::try_from(config.newton_max_iterations).unwrap_or(u32::MAX),
+                tolerance_wb: config.newton_tolerance,
+                ..NewtonSettings::default()
+            },
+            qp: QpSettings {
+                max_iterations: config.qp_max_iterations,
+                ..QpSettings::default()
+            },
+            safety_hexagon: config.safety_hexagon,
+            disk_constraint: config.disk_constraint,
+        }
+    }
+
+    /// The shooting interval `dt = T_h / N` in s.
+    pub fn interval_s(&self) -> f64 {
+        self.horizon_s / self.shooting_intervals as f64
+    }
+}
+
+impl Default for NmpcSettings {
+    /// The paper's setup: N = 2, T_h = 3.2 ms, T_s = 250 us, W = blkdiag(312.5 I, 1e-4 I),
+    /// LQR terminal cost, disk and hexagon, 50 QP iterations.
+    fn default() -> Self {
+        Self::from_config(&rsm_config::NmpcConfig::default(), 250e-6)
+    }
+}
+
+/// The parameters of eq. 14, constant over the horizon.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NmpcParams {
+    /// Electrical speed in rad/s.
+    pub omega_el_rad_s: f64,
+    /// Estimated disturbance voltage `v` (d, q) in V (eq. 17).
+    pub v_dq_v: Vector2<f64>,
+    /// Measured DC-link voltage in V.
+    pub u_dc_v: f64,
+}
+
+/// The steady-state references of eq. 14.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NmpcReferences {
+    /// Flux reference `psi_ref` (d, q) in Wb.
+    pub psi_ref_dq_wb: Vector2<f64>,
+    /// Voltage reference `u_ref` (d, q) in V.
+    pub u_ref_dq_v: Vector2<f64>,
+}
+
+/// Outcome of one feedback.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RtiStatus {
+    /// The QP was solved; `u_0` is the new iterate's first control.
+    Solved,
+    /// The QP hit its iteration cap: safe output.
+    QpIterationLimit,
+    /// The QP was infeasible (e.g. `u_dc` collapsed): safe output.
+    QpInfeasible,
+    /// Non-finite input or QP data: safe output.
+    InvalidInput,
+    /// The last preparation failed (collocation or Hessian): safe output.
+    NotPrepared,
+}
+
+impl RtiStatus {
+    /// `true` unless the output is the safe fallback.
+    pub fn is_solved(self) -> bool {
+        self == Self::Solved
+    }
+}
+
+/// The result of [`RtiSolver::feedback`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RtiOutput {
+    /// The voltage to apply, (d, q) in V. Inside the safety hexagon (if enabled) whenever
+    /// the status is [`RtiStatus::Solved`]; otherwise the previous output projected onto the
+    /// disk.
+    pub u_dq_v: Vector2<f64>,
+    /// What happened.
+    pub status: RtiStatus,
+    /// Active-set iterations of the QP.
+    pub qp_iterations: usize,
+}
+
+/// Outcome of one preparation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PrepareStatus {
+    /// Linearised, condensed and factorised.
+    Ready,
+    /// The linearisation of the shifted iterate failed and was repeated from a reset
+    /// trajectory (constant flux, the last control), which succeeded.
+    ReadyAfterReset(CollocationError),
+    /// The preparation failed; the next feedback returns the safe output.
+    Failed(PrepareError),
+}
+
+/// Why a preparation failed.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum PrepareError {
+    /// A collocation step failed (also from the reset trajectory).
+    #[error("NMPC linearisation: {0}")]
+    Collocation(#[from] CollocationError),
+    /// The condensed Hessian could not be factorised (or the constraint rows were invalid).
+    #[error("NMPC condensed QP: {0}")]
+    Qp(#[from] QpError),
+}
+
+/// Why an [`RtiSolver`] could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NmpcError {
+    /// A setting is out of range.
+    #[error("controller.nmpc: {field} = {value}: {reason}")]
+    Setting {
+        /// The setting (config key name).
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// What is required.
+        reason: &'static str,
+    },
+    /// The integrator could not be set up.
+    #[error("controller.nmpc: GL2 integrator: {0}")]
+    Integrator(#[from] CollocationSetupError),
+    /// The linearisation at the origin (for the LQR terminal cost) failed.
+    #[error("controller.nmpc: linearisation at the origin for the LQR terminal cost: {0}")]
+    Origin(#[from] CollocationError),
+    /// The Riccati iteration did not converge.
+    #[error("controller.nmpc: terminal cost: {0}")]
+    Riccati(#[from] riccati::RiccatiError),
+    /// The QP workspace could not be built.
+    #[error("controller.nmpc: QP: {0}")]
+    Qp(#[from] QpError),
+    /// The initial preparation failed.
+    #[error("controller.nmpc: initial preparation: {0}")]
+    Prepare(#[from] PrepareError),
+}
