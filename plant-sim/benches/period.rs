@@ -1,0 +1,97 @@
+//! Benchmark: wall time of one 250 us control period of the plant, average and switching
+//! inverter models, at the paper's 58 N*m operating point at 157 rad/s (load machine and
+//! speed loop active, ideal DC link, defaults otherwise). Prints p50/p99/p99.9/max, and the
+//! number of flux-map evaluations per period (the FEM map is wrapped in a counter; the
+//! increment costs nothing measurable).
+//!
+//! `cargo bench -p rsm-plant --bench period`
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use std::cell::Cell;
+use std::time::Instant;
+
+use nalgebra::{Matrix2, Vector2};
+use rsm_config::{StartMode, VsiModel};
+use rsm_machine::FluxModel;
+use rsm_machine::fem::FemFluxMap;
+use rsm_plant::{Plant, PlantParams, ShaftMode};
+
+/// The FEM map, counting its evaluations.
+struct Counting {
+    map: FemFluxMap,
+    evaluations: Cell<u64>,
+}
+
+impl FluxModel for Counting {
+    fn psi_dq_wb(&self, i_dq_a: &Vector2<f64>) -> Vector2<f64> {
+        self.evaluations.set(self.evaluations.get() + 1);
+        self.map.psi_dq_wb(i_dq_a)
+    }
+
+    fn psi_and_jacobian(&self, i_dq_a: &Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
+        self.evaluations.set(self.evaluations.get() + 1);
+        self.map.psi_and_jacobian(i_dq_a)
+    }
+}
+
+const WARMUP_PERIODS: usize = 2_000;
+const TIMED_PERIODS: usize = 40_000;
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    let index = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[index]
+}
+
+fn run(vsi: VsiModel) {
+    let (mut config, machine) = common::default_setup();
+    config.plant.vsi = vsi;
+    config.plant.start.mode = StartMode::AtSpeed;
+    let (params, map) = PlantParams::from_config(&config, &machine, 157.0, ShaftMode::LoadMachine)
+        .expect("parameters");
+    let counting = Counting {
+        map,
+        evaluations: Cell::new(0),
+    };
+    let mut plant = Plant::from_params(params, counting).expect("plant builds");
+    let mut tracker = common::FluxTracker::new(&machine, plant.period_s());
+    let i_ref = common::mtpa_current_a(&machine, 58.0);
+    // eq. 11: the actuation computed from m_k is applied over period k+1.
+    let mut applied = common::zero_actuation();
+    let mut pending = tracker.actuation(&plant.truth(), &i_ref);
+    let mut times_us = Vec::with_capacity(TIMED_PERIODS);
+    for n in 0..WARMUP_PERIODS + TIMED_PERIODS {
+        let start = Instant::now();
+        let (_measurement, truth) = plant.step(&applied, 157.0);
+        let elapsed = start.elapsed();
+        if n >= WARMUP_PERIODS {
+            times_us.push(elapsed.as_secs_f64() * 1e6);
+        }
+        applied = pending;
+        pending = tracker.actuation(&truth, &i_ref);
+    }
+    let evaluations = plant.flux_map().evaluations.get() as f64;
+    let periods = (WARMUP_PERIODS + TIMED_PERIODS) as f64;
+    let truth = plant.truth();
+    times_us.sort_by(f64::total_cmp);
+    println!(
+        "{vsi:?}: one 250 us period: p50 {:.2} us, p99 {:.2} us, p99.9 {:.2} us, max {:.2} us \
+         ({TIMED_PERIODS} periods, {:.1} flux-map evaluations per period; end state torque \
+         {:.2} N*m, speed {:.2} rad/s, i = ({:.2}, {:.2}) A)",
+        percentile(&times_us, 0.5),
+        percentile(&times_us, 0.99),
+        percentile(&times_us, 0.999),
+        times_us[times_us.len() - 1],
+        evaluations / periods,
+        truth.torque_rsm_nm,
+        truth.omega_m_rad_s,
+        truth.i_dq_a[0],
+        truth.i_dq_a[1],
+    );
+}
+
+fn main() {
+    run(VsiModel::Average);
+    run(VsiModel::Switching);
+}

@@ -1,0 +1,220 @@
+//! The PMSM load machine and its controller (authors-simulation.md §3.6).
+//!
+//! Electrical model: linear, isotropic, written in its own rotor frame (electrical angle
+//! `n_p θ_m`, `n_p = 3`, same shaft angle as the RSM, no encoder offset); identical to the
+//! authors' stationary-frame model `L di^s/dt = u^s - R i^s - n_p ω_m J ψ_PM [cos; sin]`:
+//!
+//! `L di/dt = u - R i - ω_el J (L i + [ψ_PM; 0])`, `m = 3/2 n_p ψ_PM i_q`.
+//!
+//! Its inverter is an average model (the period-average of the SVM duties times the
+//! instantaneous DC-link voltage): the load machine only has to hold the speed, its current
+//! ripple does not matter for the RSM.
+//!
+//! Controller, every control period `T_s` (function-call triggered with the RSM's):
+//!
+//! * speed reference through LPF1 (25 ms); measured speed `LPF2(LPF4(n_p ω_m)/n_p)`
+//!   (5 ms, 8 ms); `ω̂_el = LPF3(LPF4(n_p ω_m))` (2.5 ms);
+//! * speed PI `i_q* = sat(±i_max)(k_p e + ∫ k_i e)`, Forward Euler, integrating only when the
+//!   previous output was unsaturated; `i_d* = 0`;
+//! * current PI per axis with feed-forward `ω̂_el J ([ψ_PM; 0] + L i)`, each component
+//!   limited to ±350 V, `u = sat_disk(u_ff + u_PI)` (disk `u_dc/√3`), anti-windup flag from
+//!   the total voltage;
+//! * `dq -> αβ` with the angle `n_p θ_m + T_s ω̂_el`; the reference is applied over the next
+//!   period, as on the RSM side (eq. 11).
+
+use nalgebra::Vector2;
+use rsm_inverter::{alpha_beta_from_dq, project_onto_disk};
+
+use rsm_config::LoadMachineConfig;
+
+use crate::lpf::TustinLpf;
+
+/// Electrical parameters of the load machine.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PmsmParams {
+    /// Pole pairs `n_p` (3).
+    pub pole_pairs: f64,
+    /// Stator resistance in ohm (0.15).
+    pub stator_resistance_ohm: f64,
+    /// Stator inductance in H (3.35e-3).
+    pub stator_inductance_h: f64,
+    /// Permanent-magnet flux linkage in Wb (0.3753).
+    pub pm_flux_wb: f64,
+}
+
+impl PmsmParams {
+    /// `di/dt` in A/s in the rotor frame for current `i_dq_a`, voltage `u_dq_v` and electrical
+    /// speed `omega_el_rad_s`.
+    pub fn current_derivative_a_s(
+        &self,
+        i_dq_a: &Vector2<f64>,
+        u_dq_v: &Vector2<f64>,
+        omega_el_rad_s: f64,
+    ) -> Vector2<f64> {
+        let l = self.stator_inductance_h;
+        let psi = Vector2::new(l * i_dq_a.x + self.pm_flux_wb, l * i_dq_a.y);
+        let j_psi = Vector2::new(-psi.y, psi.x);
+        (u_dq_v - self.stator_resistance_ohm * i_dq_a - omega_el_rad_s * j_psi) / l
+    }
+
+    /// Electromagnetic torque in N*m: `3/2 n_p (ψ_d i_q - ψ_q i_d) = 3/2 n_p ψ_PM i_q`.
+    pub fn torque_nm(&self, i_dq_a: &Vector2<f64>) -> f64 {
+        1.5 * self.pole_pairs * self.pm_flux_wb * i_dq_a.y
+    }
+}
+
+/// PI with the authors' anti-windup: Forward Euler integration of `k_i e`, enabled only
+/// when the previous output was unsaturated (relational operator, then a one-step delay).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct AntiWindupPi {
+    kp: f64,
+    ki_ts: f64,
+    integral: f64,
+    previous_unsaturated: bool,
+}
+
+impl AntiWindupPi {
+    fn new(kp: f64, ki: f64, sample_time_s: f64) -> Self {
+        Self {
+            kp,
+            ki_ts: ki * sample_time_s,
+            integral: 0.0,
+            previous_unsaturated: true,
+        }
+    }
+
+    /// The unsaturated output `k_p e + I_k`.
+    fn output(&self, error: f64) -> f64 {
+        self.kp * error + self.integral
+    }
+
+    /// Forward Euler update after the output of this step was (or was not) saturated.
+    fn advance(&mut self, error: f64, saturated: bool) {
+        if self.previous_unsaturated {
+            self.integral += self.ki_ts * error;
+        }
+        self.previous_unsaturated = !saturated;
+    }
+}
+
+/// What the load machine's controller decided in one period.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PmsmCommand {
+    /// Voltage reference for the next period in the stator frame (alpha, beta) in V.
+    pub u_alpha_beta_v: Vector2<f64>,
+    /// q-current reference in A (the speed PI output).
+    pub i_q_ref_a: f64,
+    /// Filtered speed reference in rad/s.
+    pub speed_ref_filtered_rad_s: f64,
+    /// Measured (filtered) speed in rad/s.
+    pub speed_measured_rad_s: f64,
+}
+
+/// The load machine's speed and current control.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PmsmController {
+    machine: PmsmParams,
+    sample_time_s: f64,
+    current_limit_a: f64,
+    feedforward_limit_v: f64,
+    lpf_speed_ref: TustinLpf,
+    lpf_speed_pre: TustinLpf,
+    lpf_speed: TustinLpf,
+    lpf_omega_el: TustinLpf,
+    speed_pi: AntiWindupPi,
+    current_pi_d: AntiWindupPi,
+    current_pi_q: AntiWindupPi,
+}
+
+impl PmsmController {
+    /// A controller at rest in the steady state of the shaft speed `omega_m_rad_s` (every
+    /// filter settled, integrators zero: no load).
+    pub fn new(
+        machine: PmsmParams,
+        params: &LoadMachineConfig,
+        sample_time_s: f64,
+        omega_m_rad_s: f64,
+    ) -> Self {
+        let lpf = |t_f: f64| TustinLpf::new(t_f, sample_time_s, f64::INFINITY);
+        let mut controller = Self {
+            machine,
+            sample_time_s,
+            current_limit_a: params.q_current_limit_a,
+            feedforward_limit_v: params.feedforward_voltage_limit_v,
+            lpf_speed_ref: lpf(params.speed_ref_filter_time_constant_s),
+            lpf_speed_pre: lpf(params.speed_measurement_filter_time_constant_s),
+            lpf_speed: lpf(params.speed_feedback_filter_time_constant_s),
+            lpf_omega_el: lpf(params.feedforward_speed_filter_time_constant_s),
+            speed_pi: AntiWindupPi::new(
+                params.speed_kp_a_s_per_rad,
+                params.speed_ki_a_per_rad,
+                sample_time_s,
+            ),
+            current_pi_d: AntiWindupPi::new(
+                params.current_kp_v_per_a,
+                params.current_ki_v_per_a_s,
+                sample_time_s,
+            ),
+            current_pi_q: AntiWindupPi::new(
+                params.current_kp_v_per_a,
+                params.current_ki_v_per_a_s,
+                sample_time_s,
+            ),
+        };
+        let omega_el = machine.pole_pairs * omega_m_rad_s;
+        controller.lpf_speed_ref.reset(omega_m_rad_s);
+        controller.lpf_speed_pre.reset(omega_el);
+        controller.lpf_speed.reset(omega_m_rad_s);
+        controller.lpf_omega_el.reset(omega_el);
+        controller
+    }
+
+    /// One control period at the sampling instant: exact current `i_dq_a` (rotor frame),
+    /// shaft angle and speed, speed reference, measured DC-link voltage. Returns the voltage
+    /// reference to apply over the next period.
+    pub fn update(
+        &mut self,
+        i_dq_a: &Vector2<f64>,
+        theta_m_rad: f64,
+        omega_m_rad_s: f64,
+        speed_ref_rad_s: f64,
+        u_dc_v: f64,
+    ) -> PmsmCommand {
+        let n_p = self.machine.pole_pairs;
+        let speed_ref = self.lpf_speed_ref.update(speed_ref_rad_s);
+        let omega_el_pre = self.lpf_speed_pre.update(n_p * omega_m_rad_s);
+        let speed_measured = self.lpf_speed.update(omega_el_pre / n_p);
+        let omega_el_hat = self.lpf_omega_el.update(omega_el_pre);
+
+        // Speed PI -> q-current reference.
+        let speed_error = speed_ref - speed_measured;
+        let i_q_unsat = self.speed_pi.output(speed_error);
+        let i_q_ref = i_q_unsat.clamp(-self.current_limit_a, self.current_limit_a);
+        self.speed_pi.advance(speed_error, i_q_ref != i_q_unsat);
+
+        // Current PI with feed-forward, disk limit on the total voltage.
+        let i_ref = Vector2::new(0.0, i_q_ref);
+        let error = i_ref - i_dq_a;
+        let l = self.machine.stator_inductance_h;
+        let limit = self.feedforward_limit_v;
+        let u_ff = (omega_el_hat
+            * Vector2::new(-l * i_dq_a.y, self.machine.pm_flux_wb + l * i_dq_a.x))
+        .map(|u| u.clamp(-limit, limit));
+        let u_total = u_ff
+            + Vector2::new(
+                self.current_pi_d.output(error.x),
+                self.current_pi_q.output(error.y),
+            );
+        let (u_dq, saturated) = project_onto_disk(&u_total, u_dc_v);
+        self.current_pi_d.advance(error.x, saturated);
+        self.current_pi_q.advance(error.y, saturated);
+
+        let angle = n_p * theta_m_rad + self.sample_time_s * omega_el_hat;
+        PmsmCommand {
+            u_alpha_beta_v: alpha_beta_from_dq(&u_dq, angle),
+            i_q_ref_a: i_q_ref,
+            speed_ref_filtered_rad_s: speed_ref,
+            speed_measured_rad_s: speed_measured,
+        }
+    }
+}

@@ -1,0 +1,92 @@
+//! Same input, same bits: two runs of the switching model with dead time, sensor noise,
+//! friction and the non-ideal DC link give identical measurements and truth; seeded sensor
+//! noise repeats bit for bit and different seeds differ.
+
+mod common;
+
+use rsm_config::{Config, StartMode, VsiModel};
+use rsm_ipc::{Measurement, PlantTruth};
+use rsm_machine::fem::MachineData;
+use rsm_plant::Plant;
+
+fn run(config: &Config, machine: &MachineData, periods: usize) -> Vec<(Measurement, PlantTruth)> {
+    let mut plant = Plant::new(config, machine, 157.0).expect("plant builds");
+    let mut tracker = common::FluxTracker::new(machine, plant.period_s());
+    let i_ref = common::mtpa_current_a(machine, 58.0);
+    let mut applied = common::zero_actuation();
+    let mut pending = tracker.actuation(&plant.truth(), &i_ref);
+    let mut out = vec![(plant.sample(), plant.truth())];
+    for _ in 0..periods {
+        let (m, truth) = plant.step(&applied, 157.0);
+        applied = pending;
+        pending = tracker.actuation(&truth, &i_ref);
+        out.push((m, truth));
+    }
+    out
+}
+
+fn noisy_config() -> (Config, MachineData) {
+    let (mut config, machine) = common::default_setup();
+    config.plant.vsi = VsiModel::Switching;
+    config.plant.start.mode = StartMode::AtSpeed;
+    config.plant.dc_link.ideal = false;
+    config.plant.dead_time_s = 2e-6;
+    config.plant.shaft.friction = true;
+    config.plant.sensors.current_noise_std_a = 0.2;
+    config.plant.sensors.current_offset_a = [0.05, -0.02, 0.0];
+    config.plant.sensors.current_lsb_a = 0.01;
+    config.plant.sensors.speed_noise_std_rad_s = 0.3;
+    config.plant.sensors.dc_link_noise_std_v = 1.0;
+    config.plant.sensors.encoder_resolution_rad = std::f64::consts::TAU / 2048.0;
+    config.plant.sensors.seed = 42;
+    (config, machine)
+}
+
+fn bits(m: &Measurement) -> Vec<u64> {
+    let mut v = vec![
+        m.seq,
+        m.t_sample_ns,
+        m.theta_m_rad.to_bits(),
+        m.omega_m_rad_s.to_bits(),
+    ];
+    v.extend(m.i_abc_a.iter().map(|x| x.to_bits()));
+    v.push(m.u_dc_v.to_bits());
+    v
+}
+
+#[test]
+fn two_runs_give_the_same_bits() {
+    let (config, machine) = noisy_config();
+    let a = run(&config, &machine, 300);
+    let b = run(&config, &machine, 300);
+    for ((ma, ta), (mb, tb)) in a.iter().zip(&b) {
+        assert_eq!(bits(ma), bits(mb));
+        assert_eq!(format!("{ta:?}"), format!("{tb:?}"));
+        assert_eq!(
+            ta.psi_dq_wb.map(f64::to_bits),
+            tb.psi_dq_wb.map(f64::to_bits)
+        );
+        assert_eq!(ta.omega_m_rad_s.to_bits(), tb.omega_m_rad_s.to_bits());
+        assert_eq!(ta.u_dc_v.to_bits(), tb.u_dc_v.to_bits());
+    }
+}
+
+#[test]
+fn seeded_noise_repeats_and_seeds_differ() {
+    let (mut config, machine) = noisy_config();
+    let a = run(&config, &machine, 50);
+    let b = run(&config, &machine, 50);
+    config.plant.sensors.seed = 43;
+    let c = run(&config, &machine, 50);
+    let noisy_a: Vec<_> = a.iter().map(|(m, _)| bits(m)).collect();
+    let noisy_b: Vec<_> = b.iter().map(|(m, _)| bits(m)).collect();
+    let noisy_c: Vec<_> = c.iter().map(|(m, _)| bits(m)).collect();
+    assert_eq!(noisy_a, noisy_b);
+    // Another seed: every noisy channel differs in most samples.
+    let differing = noisy_a
+        .iter()
+        .zip(&noisy_c)
+        .filter(|(x, y)| x[4] != y[4] && x[3] != y[3] && x[7] != y[7])
+        .count();
+    assert!(differing > 45, "only {differing} of 51 samples differ");
+}

@@ -1,0 +1,135 @@
+//! Power balance over a transient (issue 3): the energy the DC link delivers to the RSM
+//! inverter equals the RSM copper losses plus its mechanical work plus the change of the
+//! magnetic energy, to integration accuracy; likewise for the DC-link capacitor, the shaft
+//! and the load machine.
+//!
+//! The magnetic energy of the nonlinear map is path dependent in general (the bilinear
+//! interpolation of the FEM table is not exactly a gradient field), so it is computed as
+//! the line integral `W_mag = 3/2 ∫ i . dψ` along the simulated flux path, by the trapezoidal
+//! rule over the internal steps, independently of the plant's power meters (which
+//! integrate `3/2 u . i`, `3/2 R |i|^2` and `m ω` with the state). The trapezoidal rule is
+//! second order, so the residual must shrink by about 16 when the step is divided by 4.
+
+mod common;
+
+use nalgebra::Vector2;
+use rsm_config::{StartMode, VsiModel};
+use rsm_plant::{EnergyMeters, Plant};
+
+struct Balance {
+    /// RSM: rsm_dc - copper - mechanical - W_mag (path integral), J.
+    rsm_residual_j: f64,
+    /// Scale of the RSM terms (sum of magnitudes), J.
+    rsm_scale_j: f64,
+    /// DC link: C/2 (u^2 - u0^2) - (supply - rsm_dc - pmsm_dc), J.
+    dc_residual_j: f64,
+    /// Shaft: J/2 (w^2 - w0^2) - (rsm + pmsm + friction work), J.
+    shaft_residual_j: f64,
+    /// Load machine: pmsm_dc - copper - mechanical - 3/4 L (|i|^2 - |i0|^2), J.
+    pmsm_residual_j: f64,
+    energy: EnergyMeters,
+    w_mag_j: f64,
+    u_dc_min_v: f64,
+}
+
+fn transient(vsi: VsiModel, internal_step_s: f64) -> Balance {
+    let (mut config, machine) = common::default_setup();
+    config.plant.vsi = vsi;
+    config.plant.internal_step_s = internal_step_s;
+    config.plant.start.mode = StartMode::AtSpeed;
+    config.plant.dc_link.ideal = false;
+    config.plant.shaft.friction = true;
+    let mut plant = Plant::new(&config, &machine, 157.0).expect("plant builds");
+    let mut tracker = common::FluxTracker::new(&machine, plant.period_s());
+    let i_58 = common::mtpa_current_a(&machine, 58.0);
+    let i_29 = common::mtpa_current_a(&machine, 29.0);
+    let start = plant.truth();
+    let (psi0, i0) = (Vector2::from(start.psi_dq_wb), Vector2::from(start.i_dq_a));
+    let i_pmsm0 = plant.pmsm_current_dq_a();
+    let mut path = vec![(psi0, i0)];
+    let mut u_dc_min_v = f64::INFINITY;
+    let mut applied = common::zero_actuation();
+    let mut pending = tracker.actuation(&start, &i_58);
+    // 58 N*m for 40 ms, zero for 20 ms, 29 N*m for 20 ms: magnetising, torque,
+    // demagnetising, and ending magnetised.
+    for k in 0..320 {
+        let i_ref = match k {
+            0..160 => i_58,
+            160..240 => Vector2::zeros(),
+            _ => i_29,
+        };
+        let (_m, truth) = plant.step_observed(&applied, 157.0, &mut |sample| {
+            path.push((sample.psi_dq_wb, sample.i_dq_a));
+            u_dc_min_v = u_dc_min_v.min(sample.u_dc_v);
+        });
+        applied = pending;
+        pending = tracker.actuation(&truth, &i_ref);
+    }
+    let end = plant.truth();
+    let e = plant.energy();
+    let w_mag_j: f64 = path
+        .windows(2)
+        .map(|w| 1.5 * 0.5 * (w[0].1 + w[1].1).dot(&(w[1].0 - w[0].0)))
+        .sum();
+    let p = plant.params();
+    let c = p.dc_link.capacitance_f;
+    let inertia = p.shaft.inertia_kg_m2;
+    let l = p.pmsm.stator_inductance_h;
+    let i_pmsm = plant.pmsm_current_dq_a();
+    Balance {
+        rsm_residual_j: e.rsm_dc_j - e.rsm_copper_j - e.rsm_mechanical_j - w_mag_j,
+        rsm_scale_j: e.rsm_dc_j.abs() + e.rsm_copper_j + e.rsm_mechanical_j.abs() + w_mag_j.abs(),
+        dc_residual_j: 0.5 * c * (end.u_dc_v.powi(2) - start.u_dc_v.powi(2))
+            - (e.supply_j - e.rsm_dc_j - e.pmsm_dc_j),
+        shaft_residual_j: 0.5 * inertia * (end.omega_m_rad_s.powi(2) - start.omega_m_rad_s.powi(2))
+            - (e.rsm_mechanical_j + e.pmsm_mechanical_j + e.friction_j),
+        pmsm_residual_j: e.pmsm_dc_j
+            - e.pmsm_copper_j
+            - e.pmsm_mechanical_j
+            - 0.75 * l * (i_pmsm.norm_squared() - i_pmsm0.norm_squared()),
+        energy: e,
+        w_mag_j,
+        u_dc_min_v,
+    }
+}
+
+#[test]
+fn energy_is_conserved_over_a_torque_transient() {
+    for vsi in [VsiModel::Average, VsiModel::Switching] {
+        let coarse = transient(vsi, 1e-5);
+        let fine = transient(vsi, 2.5e-6);
+        let e = coarse.energy;
+        println!(
+            "{vsi:?}: RSM dc {:.4} J = copper {:.4} + mech {:.4} + W_mag {:.6} J; \
+             residual {:.3e} J (h = 10 us), {:.3e} J (h = 2.5 us); DC-link {:.3e} J, shaft {:.3e} J, \
+             PMSM {:.3e} J; u_dc min {:.2} V",
+            e.rsm_dc_j,
+            e.rsm_copper_j,
+            e.rsm_mechanical_j,
+            coarse.w_mag_j,
+            coarse.rsm_residual_j,
+            fine.rsm_residual_j,
+            coarse.dc_residual_j,
+            coarse.shaft_residual_j,
+            coarse.pmsm_residual_j,
+            coarse.u_dc_min_v,
+        );
+        assert!(e.rsm_mechanical_j > 100.0 && coarse.w_mag_j > 1.0);
+        // The trapezoidal path integral: second order in the step.
+        assert!(coarse.rsm_residual_j.abs() < 1e-4 * coarse.rsm_scale_j);
+        assert!(fine.rsm_residual_j.abs() < coarse.rsm_residual_j.abs() / 8.0);
+        // State functions against RK4 meters: fourth order, limited by the kinks of the
+        // bilinear map, the diode and the friction table.
+        let scale = e.supply_j.abs() + e.rsm_dc_j.abs() + e.pmsm_dc_j.abs();
+        for residual in [
+            coarse.dc_residual_j,
+            coarse.shaft_residual_j,
+            coarse.pmsm_residual_j,
+        ] {
+            assert!(
+                residual.abs() < 1e-7 * scale,
+                "{vsi:?}: residual {residual} J of {scale} J"
+            );
+        }
+    }
+}
