@@ -1,14 +1,44 @@
-//! Fixed-size samples exchanged between the plant, the controller and the recorder.
+//! Fixed-size samples exchanged between the plant, the controller and the recorder, and the
+//! iceoryx2 plumbing that carries them between processes.
 //!
-//! Every type is `#[repr(C)]`, made of 8-byte fields only (so there is no padding), and
-//! carries a versioned type name. The same types are used in-process (`simulate`, tests)
-//! and, over iceoryx2 services, between processes: the sample types are the contract.
+//! Every sample type is `#[repr(C)]`, made of 8-byte fields only (so there is no padding),
+//! `ZeroCopySend`, and carries a versioned type name. The same types are used in-process
+//! (`simulate`, tests) and, over iceoryx2 services, between processes: the sample types are
+//! the contract.
 //!
 //! Frames: `abc` phase quantities, `alpha_beta` stator-fixed (amplitude-invariant Clarke),
 //! `dq` rotor-fixed (d = high-inductance axis). Angles in rad, times in ns of
 //! CLOCK_MONOTONIC unless the field says otherwise.
+//!
+//! Modules:
+//! - [`names`]: run ids, the [`Stream`]s and their service names (`rsm-hil/<run_id>/...`).
+//! - [`services`]: the one place that creates nodes, services and ports with the QoS each
+//!   stream needs ([`IpcNode`], [`Publisher`], [`Subscriber`], [`Notifier`], [`Listener`]).
+//! - [`wait`]: how a real-time subscriber waits for its next sample ([`WaitStrategy`]).
+//! - [`clock`]: CLOCK_MONOTONIC time and the absolute-deadline [`PeriodicClock`].
+//! - [`realtime`]: SCHED_FIFO, mlockall and CPU affinity, degrading with a warning.
+//! - [`stats`]: constant-memory latency histograms (p50/p99/p99.9/max).
+//! - [`fixtures`]: deterministic samples for tests.
 
-/// A versioned type name, used as the iceoryx2 type name and as the MCAP schema name.
+use iceoryx2::prelude::ZeroCopySend;
+
+pub mod clock;
+pub mod fixtures;
+pub mod names;
+pub mod realtime;
+pub mod services;
+pub mod stats;
+pub mod wait;
+
+pub use clock::{PeriodicClock, Tick, monotonic_now_ns};
+pub use names::{RunId, ServiceNames, Stream, StreamSample};
+pub use services::{IpcNode, Latest, Listener, Notifier, Publisher, Subscriber, SubscriberRole};
+pub use stats::{LatencyHistogram, LatencySummary};
+pub use wait::{WaitStrategy, Waiter};
+
+/// A versioned type name. It is the iceoryx2 type name of the sample's services (so a
+/// process built with another layout cannot connect) and the `type_name` of the sample's
+/// MCAP channel.
 pub trait SampleType: Copy + Default + 'static {
     /// Type name including its layout version, e.g. `rsm_hil::Measurement.v1`.
     const TYPE_NAME: &'static str;
@@ -16,7 +46,8 @@ pub trait SampleType: Copy + Default + 'static {
 
 /// What the I/O board delivers to the controller at the sampling instant of period k.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rsm_hil::Measurement.v1")]
 pub struct Measurement {
     /// Sequence number k of the sampling instant (period index), starting at 0.
     pub seq: u64,
@@ -38,7 +69,8 @@ impl SampleType for Measurement {
 
 /// The operator's or the scenario's commands for period k.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rsm_hil::Setpoint.v1")]
 pub struct Setpoint {
     /// Sequence number k of the period this setpoint applies to.
     pub seq: u64,
@@ -65,7 +97,8 @@ pub mod actuation_status {
 /// What the controller sends to the I/O board in answer to measurement k; it is applied
 /// over period k+1 (eq. 11).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rsm_hil::Actuation.v1")]
 pub struct Actuation {
     /// Sequence number of the measurement this actuation answers.
     pub seq: u64,
@@ -95,7 +128,8 @@ impl SampleType for Actuation {
 
 /// The controller's internal state after the feedback of period k (telemetry).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rsm_hil::ControllerState.v1")]
 pub struct ControllerState {
     /// Sequence number of the measurement this state belongs to.
     pub seq: u64,
@@ -130,7 +164,8 @@ impl SampleType for ControllerState {
 /// The plant emulator's true state at the sampling instant of period k (not available on a
 /// real bench; recorded for evaluation).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rsm_hil::PlantTruth.v1")]
 pub struct PlantTruth {
     /// Sequence number k of the sampling instant.
     pub seq: u64,
@@ -159,6 +194,54 @@ impl SampleType for PlantTruth {
     const TYPE_NAME: &'static str = "rsm_hil::PlantTruth.v1";
 }
 
+/// Flags of a cycle, bit flags in [`CycleTiming::flags`].
+pub mod cycle_flags {
+    /// No actuation for period k+1 had arrived when it started (turnaround over budget).
+    pub const DEADLINE_MISSED: u64 = 1 << 0;
+    /// The plant applied its fallback voltage over the period (the last voltage held, or the
+    /// zero vector, as configured) instead of a fresh actuation.
+    pub const HELD: u64 = 1 << 1;
+    /// The plant is in the safe state (zero voltage vector, load machine torque off) after too
+    /// many consecutive misses.
+    pub const SAFE_STATE: u64 = 1 << 2;
+}
+
+/// The deadline monitor's record of cycle k, published by the plant when actuation k has
+/// arrived (or its deadline has passed). All instants in ns of CLOCK_MONOTONIC; all
+/// durations in ns. `turnaround_ns = transport_in_ns + ekf_ns + feedback_ns + (controller
+/// overhead) + transport_out_ns`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("rsm_hil::CycleTiming.v1")]
+pub struct CycleTiming {
+    /// Sequence number k of the sampling instant this cycle started with.
+    pub seq: u64,
+    /// Sampling instant of measurement k in ns (the plant's clock).
+    pub t_sample_ns: u64,
+    /// Controller receive instant of measurement k in ns (0 if it never answered).
+    pub t_ctrl_rx_ns: u64,
+    /// Controller send instant of actuation k in ns (0 if it never answered).
+    pub t_ctrl_tx_ns: u64,
+    /// Plant receive instant of actuation k in ns (0 if it never arrived).
+    pub t_act_rx_ns: u64,
+    /// Turnaround `t_act_rx_ns - t_sample_ns` in ns (0 if the actuation never arrived).
+    pub turnaround_ns: u64,
+    /// Transport plant -> controller, `t_ctrl_rx_ns - t_sample_ns`, in ns.
+    pub transport_in_ns: u64,
+    /// Duration of the controller's estimator (EKF) stage in ns, from the actuation.
+    pub ekf_ns: u64,
+    /// Duration of the controller's feedback stage in ns, from the actuation.
+    pub feedback_ns: u64,
+    /// Transport controller -> plant, `t_act_rx_ns - t_ctrl_tx_ns`, in ns.
+    pub transport_out_ns: u64,
+    /// Bit flags, see [`cycle_flags`].
+    pub flags: u64,
+}
+
+impl SampleType for CycleTiming {
+    const TYPE_NAME: &'static str = "rsm_hil::CycleTiming.v1";
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -171,5 +254,22 @@ mod tests {
         assert_eq!(size_of::<Actuation>(), 13 * 8);
         assert_eq!(size_of::<ControllerState>(), 19 * 8);
         assert_eq!(size_of::<PlantTruth>(), 13 * 8);
+        assert_eq!(size_of::<CycleTiming>(), 11 * 8);
+    }
+
+    /// The iceoryx2 type name (from `#[type_name]`) is the versioned [`SampleType::TYPE_NAME`].
+    #[test]
+    fn iceoryx2_type_names_are_the_versioned_names() {
+        fn check<T: SampleType + ZeroCopySend>() {
+            // SAFETY: `type_name` only returns the literal of the `#[type_name]` attribute.
+            let iceoryx_name = unsafe { <T as ZeroCopySend>::type_name() };
+            assert_eq!(iceoryx_name, T::TYPE_NAME);
+        }
+        check::<Measurement>();
+        check::<Setpoint>();
+        check::<Actuation>();
+        check::<ControllerState>();
+        check::<PlantTruth>();
+        check::<CycleTiming>();
     }
 }

@@ -1,0 +1,239 @@
+//! Real-time setup of the calling thread or process: SCHED_FIFO priority, locked memory,
+//! CPU affinity and timer slack. Where the system does not permit a setting (no CAP_SYS_NICE, a memlock
+//! limit, a CPU outside the allowed set), the call returns a warning that says so and the
+//! process runs on without it.
+
+/// Highest and lowest SCHED_FIFO priorities on Linux.
+pub const FIFO_PRIORITY_RANGE: core::ops::RangeInclusive<i32> = 1..=99;
+
+/// Outcome of a real-time setting that the system may refuse.
+#[derive(Debug, Clone, PartialEq, Eq)]
+#[must_use = "a refused setting carries a warning to report"]
+pub enum Setup {
+    /// The setting is in force.
+    Applied,
+    /// The system refused the setting; the process runs without it.
+    Degraded(RealtimeWarning),
+}
+
+/// Why a real-time setting is not in force.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{setting} not applied: {reason} (errno {errno}); {consequence}")]
+pub struct RealtimeWarning {
+    /// The setting, e.g. `SCHED_FIFO priority 80`.
+    pub setting: String,
+    /// The system's reason.
+    pub reason: String,
+    /// The errno value.
+    pub errno: i32,
+    /// What the process does instead.
+    pub consequence: &'static str,
+}
+
+/// A real-time setting that can never be applied because the request is invalid.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RealtimeError {
+    /// The SCHED_FIFO priority is outside 1..=99.
+    #[error("SCHED_FIFO priority {priority} is outside 1..=99")]
+    InvalidPriority {
+        /// The rejected priority.
+        priority: i32,
+    },
+    /// The CPU index is outside the kernel's CPU set.
+    #[error("CPU {cpu} is outside the CPU set (0..{max})")]
+    InvalidCpu {
+        /// The rejected CPU index.
+        cpu: usize,
+        /// The size of the CPU set.
+        max: usize,
+    },
+}
+
+fn last_errno() -> i32 {
+    std::io::Error::last_os_error().raw_os_error().unwrap_or(0)
+}
+
+fn degraded(setting: String, errno: i32, consequence: &'static str) -> Setup {
+    Setup::Degraded(RealtimeWarning {
+        setting,
+        reason: std::io::Error::from_raw_os_error(errno).to_string(),
+        errno,
+        consequence,
+    })
+}
+
+/// Runs the calling thread under SCHED_FIFO with `priority` (1..=99). Needs CAP_SYS_NICE or
+/// an `rtprio` limit; without them it degrades to a warning.
+pub fn set_fifo_priority(priority: i32) -> Result<Setup, RealtimeError> {
+    if !FIFO_PRIORITY_RANGE.contains(&priority) {
+        return Err(RealtimeError::InvalidPriority { priority });
+    }
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    Ok(if rc == 0 {
+        Setup::Applied
+    } else {
+        degraded(
+            format!("SCHED_FIFO priority {priority}"),
+            last_errno(),
+            "running under the default time-sharing scheduler (needs CAP_SYS_NICE or an rtprio limit)",
+        )
+    })
+}
+
+/// Locks all current and future pages of the process in memory (`mlockall(MCL_CURRENT |
+/// MCL_FUTURE)`), so the real-time path never takes a page fault to disk. Call it after the
+/// ports are created: with a memlock limit, later shared-memory mappings would fail.
+pub fn lock_memory() -> Setup {
+    // SAFETY: plain system call without pointers.
+    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+    if rc == 0 {
+        Setup::Applied
+    } else {
+        degraded(
+            "mlockall(MCL_CURRENT | MCL_FUTURE)".to_owned(),
+            last_errno(),
+            "memory stays pageable (needs CAP_IPC_LOCK or a larger memlock limit)",
+        )
+    }
+}
+
+/// Pins the calling thread to CPU `cpu`.
+pub fn pin_to_cpu(cpu: usize) -> Result<Setup, RealtimeError> {
+    let max = libc::CPU_SETSIZE as usize;
+    if cpu >= max {
+        return Err(RealtimeError::InvalidCpu { cpu, max });
+    }
+    // SAFETY: an all-zero cpu_set_t is the empty set; CPU_SET stays inside it (cpu < max).
+    let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+    unsafe { libc::CPU_SET(cpu, &mut set) };
+    // SAFETY: `set` is a valid cpu_set_t of the size passed; pid 0 is the calling thread.
+    let rc = unsafe { libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) };
+    Ok(if rc == 0 {
+        Setup::Applied
+    } else {
+        degraded(
+            format!("affinity to CPU {cpu}"),
+            last_errno(),
+            "the thread may run on any CPU",
+        )
+    })
+}
+
+/// Sets the timer slack of the calling thread (`prctl(PR_SET_TIMERSLACK)`): how late the
+/// kernel may wake a sleeping thread to merge wake-ups. Linux defaults to 50 us for threads
+/// of the normal scheduler (SCHED_FIFO threads have none), which delays every absolute
+/// `clock_nanosleep` of [`crate::clock`] by up to that much; 1 ns asks for none. 0 resets the
+/// default.
+pub fn set_timer_slack_ns(slack_ns: u64) -> Setup {
+    // SAFETY: plain system call without pointers.
+    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, slack_ns as libc::c_ulong, 0, 0, 0) };
+    if rc == 0 {
+        Setup::Applied
+    } else {
+        degraded(
+            format!("timer slack {slack_ns} ns"),
+            last_errno(),
+            "sleeps may end up to the default 50 us late",
+        )
+    }
+}
+
+/// The real-time options of a process.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct RealtimeOptions {
+    /// SCHED_FIFO priority of the real-time thread, if any.
+    pub fifo_priority: Option<i32>,
+    /// Whether to lock the process's memory.
+    pub lock_memory: bool,
+    /// CPU to pin the real-time thread to, if any.
+    pub cpu: Option<usize>,
+    /// Timer slack of the real-time thread in ns, if any (see [`set_timer_slack_ns`]).
+    pub timer_slack_ns: Option<u64>,
+}
+
+/// Applies `options` to the calling thread (and, for memory locking, the process). Returns
+/// the warnings of the settings the system refused; an invalid request is an error and
+/// applies nothing.
+pub fn apply(options: &RealtimeOptions) -> Result<Vec<RealtimeWarning>, RealtimeError> {
+    if let Some(priority) = options.fifo_priority
+        && !FIFO_PRIORITY_RANGE.contains(&priority)
+    {
+        return Err(RealtimeError::InvalidPriority { priority });
+    }
+    let mut warnings = Vec::new();
+    let mut note = |setup: Setup| {
+        if let Setup::Degraded(w) = setup {
+            warnings.push(w);
+        }
+    };
+    if let Some(cpu) = options.cpu {
+        note(pin_to_cpu(cpu)?);
+    }
+    if let Some(slack_ns) = options.timer_slack_ns {
+        note(set_timer_slack_ns(slack_ns));
+    }
+    if options.lock_memory {
+        note(lock_memory());
+    }
+    if let Some(priority) = options.fifo_priority {
+        note(set_fifo_priority(priority)?);
+    }
+    Ok(warnings)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn invalid_requests_are_errors() {
+        assert_eq!(
+            set_fifo_priority(0),
+            Err(RealtimeError::InvalidPriority { priority: 0 })
+        );
+        assert_eq!(
+            set_fifo_priority(100),
+            Err(RealtimeError::InvalidPriority { priority: 100 })
+        );
+        assert!(matches!(
+            pin_to_cpu(libc::CPU_SETSIZE as usize),
+            Err(RealtimeError::InvalidCpu { .. })
+        ));
+    }
+
+    /// CPU 0 is in every allowed set here; pinning there is applied (or degrades with a
+    /// warning that names the setting), never an error.
+    #[test]
+    fn pinning_to_cpu_0_applies_or_warns() -> Result<(), RealtimeError> {
+        match pin_to_cpu(0)? {
+            Setup::Applied => {}
+            Setup::Degraded(w) => assert!(w.to_string().contains("affinity to CPU 0")),
+        }
+        Ok(())
+    }
+
+    /// The slack is a per-thread setting every thread may change.
+    #[test]
+    fn timer_slack_applies() {
+        assert_eq!(set_timer_slack_ns(1), Setup::Applied);
+        // SAFETY: plain system call without pointers.
+        let slack = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+        assert_eq!(slack, 1);
+    }
+
+    /// A refused setting reads as a warning that names it, the reason and the consequence.
+    #[test]
+    fn warnings_say_what_was_refused() {
+        let Setup::Degraded(w) = degraded("SCHED_FIFO priority 80".to_owned(), libc::EPERM, "x")
+        else {
+            panic!("degraded() must build a warning");
+        };
+        let text = w.to_string();
+        assert!(text.starts_with("SCHED_FIFO priority 80 not applied: "));
+        assert!(text.contains("errno 1"));
+    }
+}
