@@ -136,6 +136,15 @@ pub struct LoadMachineConfig {
     pub feedforward_speed_filter_time_constant_s: f64,
     /// Saturation of each dq component of the feed-forward voltage in V, in (0, 1e4]. Default 350.
     pub feedforward_voltage_limit_v: f64,
+    /// Load-torque feed-forward from the shaft torque sensor (the bench's DR2212): when
+    /// `true` the q-current reference gets `-m_rsm_measured / k_t` added (`k_t = 3/2 n_p
+    /// psi_PM`), so the load machine answers an RSM torque step without waiting for the
+    /// speed error. Not in the authors' simulation. Default `false` (the authors).
+    pub torque_feedforward: bool,
+    /// Filter of the measured torque of the feed-forward in s, in [0, 10] (a Tustin
+    /// first-order filter with one sample of output delay, as LPF1-4; 0 = the measurement
+    /// as sampled). Default 0 (an ideal sensor, as all sensors by default).
+    pub torque_feedforward_filter_time_constant_s: f64,
 }
 
 impl Default for LoadMachineConfig {
@@ -151,6 +160,8 @@ impl Default for LoadMachineConfig {
             speed_feedback_filter_time_constant_s: 0.005,
             feedforward_speed_filter_time_constant_s: 0.0025,
             feedforward_voltage_limit_v: 350.0,
+            torque_feedforward: false,
+            torque_feedforward_filter_time_constant_s: 0.0,
         }
     }
 }
@@ -286,6 +297,10 @@ impl LoadMachineConfig {
             (
                 "feedforward_speed_filter_time_constant_s",
                 self.feedforward_speed_filter_time_constant_s,
+            ),
+            (
+                "torque_feedforward_filter_time_constant_s",
+                self.torque_feedforward_filter_time_constant_s,
             ),
         ] {
             s.non_negative(name, value, 10.0);

@@ -1,6 +1,8 @@
 //! The flux-linkage map psi = Psi(i) in the rotor (d,q) frame (the algebraic equation of
 //! eq. 3), its Jacobian (the differential inductances), torque by eq. 2, the reduced
-//! inductances of the PI baseline and the guarded inverse i = Psi^-1(psi).
+//! inductances of the PI baseline and the guarded inverse i = Psi^-1(psi)
+//! ([`current_from_flux`], Newton; [`FluxModel::inverse_with_jacobian`], which a map may
+//! override with a closed form, as the bilinear FEM map does).
 //!
 //! Implemented by the FEM table ([`crate::fem`]) and the grey-box model
 //! ([`crate::greybox`]). All evaluations are allocation-free and deterministic.
@@ -18,10 +20,28 @@ pub trait FluxModel {
 
     /// psi(i) and its Jacobian d psi / d i (H) in one evaluation.
     fn psi_and_jacobian(&self, i_dq_a: &Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>);
+
+    /// The inverse `i = Psi^-1(psi_target_wb)` in `bounds` with the Jacobian at the
+    /// returned current (zeros for [`FluxInverse::InvalidInput`]), under the contract of
+    /// [`current_from_flux`] (same result variants and their meaning; `Converged` means
+    /// the residual meets `settings.tolerance_wb`). The default is the guarded Newton
+    /// inverse [`current_and_jacobian_from_flux`]; a map with a closed-form inverse
+    /// overrides it (the bilinear [`crate::fem::FemFluxMap`]), so the iteration counts and
+    /// the last bits may differ from [`current_from_flux`].
+    fn inverse_with_jacobian(
+        &self,
+        psi_target_wb: &Vector2<f64>,
+        i_guess_a: &Vector2<f64>,
+        bounds: &CurrentBox,
+        settings: &InverseSettings,
+    ) -> (FluxInverse, Matrix2<f64>) {
+        current_and_jacobian_from_flux(self, psi_target_wb, i_guess_a, bounds, settings)
+    }
 }
 
 /// Electromagnetic torque in N*m by eq. 2: m = 3/2 n_p i' J psi with J = [0 -1; 1 0],
 /// i.e. 3/2 n_p (psi_d i_q - psi_q i_d).
+#[inline]
 pub fn torque_nm(pole_pairs: f64, i_dq_a: &Vector2<f64>, psi_dq_wb: &Vector2<f64>) -> f64 {
     1.5 * pole_pairs * (psi_dq_wb.x * i_dq_a.y - psi_dq_wb.y * i_dq_a.x)
 }
@@ -99,6 +119,7 @@ impl CurrentBox {
     }
 
     /// The point of the box nearest to `i_dq_a` (component-wise clamp).
+    #[inline]
     pub fn clamp(&self, i_dq_a: &Vector2<f64>) -> Vector2<f64> {
         Vector2::new(
             i_dq_a.x.clamp(self.min_dq_a.x, self.max_dq_a.x),
@@ -209,28 +230,43 @@ pub fn current_from_flux<M: FluxModel + ?Sized>(
     bounds: &CurrentBox,
     settings: &InverseSettings,
 ) -> FluxInverse {
+    current_and_jacobian_from_flux(model, psi_target_wb, i_guess_a, bounds, settings).0
+}
+
+/// [`current_from_flux`] with the Jacobian of the model at the returned current (the last
+/// evaluation of the iteration, no extra cost; zeros for [`FluxInverse::InvalidInput`]).
+pub fn current_and_jacobian_from_flux<M: FluxModel + ?Sized>(
+    model: &M,
+    psi_target_wb: &Vector2<f64>,
+    i_guess_a: &Vector2<f64>,
+    bounds: &CurrentBox,
+    settings: &InverseSettings,
+) -> (FluxInverse, Matrix2<f64>) {
     let settings_valid = settings.tolerance_wb.is_finite()
         && settings.tolerance_wb >= 0.0
         && settings.max_step_a.is_finite()
         && settings.max_step_a > 0.0;
     if !finite(psi_target_wb) || !finite(i_guess_a) || !bounds.is_valid() || !settings_valid {
-        return FluxInverse::InvalidInput;
+        return (FluxInverse::InvalidInput, Matrix2::zeros());
     }
     let mut i = bounds.clamp(i_guess_a);
     let (psi, mut jac) = model.psi_and_jacobian(&i);
     let mut r = psi - psi_target_wb;
     if !finite(&r) || !jac.iter().all(|v| v.is_finite()) {
-        return FluxInverse::InvalidInput;
+        return (FluxInverse::InvalidInput, Matrix2::zeros());
     }
     let mut r2 = r.norm_squared();
     for iteration in 0..settings.max_iterations {
         let residual_wb = r.amax();
         if residual_wb <= settings.tolerance_wb {
-            return FluxInverse::Converged {
-                i_dq_a: i,
-                iterations: iteration,
-                residual_wb,
-            };
+            return (
+                FluxInverse::Converged {
+                    i_dq_a: i,
+                    iterations: iteration,
+                    residual_wb,
+                },
+                jac,
+            );
         }
         let gradient = jac.transpose() * r;
         let held = [0, 1].map(|k| {
@@ -238,16 +274,22 @@ pub fn current_from_flux<M: FluxModel + ?Sized>(
                 || (i[k] >= bounds.max_dq_a[k] && gradient[k] < 0.0)
         });
         if boundary_stationary(&jac, &r, &gradient, held) {
-            return FluxInverse::Unreachable {
-                i_dq_a: i,
-                residual_wb,
-            };
+            return (
+                FluxInverse::Unreachable {
+                    i_dq_a: i,
+                    residual_wb,
+                },
+                jac,
+            );
         }
         let Some(step) = search_direction(&jac, &r, &gradient, held) else {
-            return FluxInverse::Unreachable {
-                i_dq_a: i,
-                residual_wb,
-            };
+            return (
+                FluxInverse::Unreachable {
+                    i_dq_a: i,
+                    residual_wb,
+                },
+                jac,
+            );
         };
         let scale = (settings.max_step_a / step.amax()).min(1.0);
         let step = step * scale;
@@ -260,22 +302,28 @@ pub fn current_from_flux<M: FluxModel + ?Sized>(
                 r2 = r.norm_squared();
             }
             None if held[0] || held[1] => {
-                return FluxInverse::Unreachable {
-                    i_dq_a: i,
-                    residual_wb,
-                };
+                return (
+                    FluxInverse::Unreachable {
+                        i_dq_a: i,
+                        residual_wb,
+                    },
+                    jac,
+                );
             }
             None => {
-                return FluxInverse::NotConverged {
-                    i_dq_a: i,
-                    iterations: iteration + 1,
-                    residual_wb,
-                };
+                return (
+                    FluxInverse::NotConverged {
+                        i_dq_a: i,
+                        iterations: iteration + 1,
+                        residual_wb,
+                    },
+                    jac,
+                );
             }
         }
     }
     let residual_wb = r.amax();
-    if residual_wb <= settings.tolerance_wb {
+    let result = if residual_wb <= settings.tolerance_wb {
         FluxInverse::Converged {
             i_dq_a: i,
             iterations: settings.max_iterations,
@@ -287,7 +335,8 @@ pub fn current_from_flux<M: FluxModel + ?Sized>(
             iterations: settings.max_iterations,
             residual_wb,
         }
-    }
+    };
+    (result, jac)
 }
 
 fn finite(v: &Vector2<f64>) -> bool {

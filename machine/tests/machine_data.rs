@@ -19,14 +19,15 @@ fn shipped_json() -> Result<Value, Box<dyn std::error::Error>> {
     )?)?)
 }
 
-/// Writes `text` to a fresh file in the temp dir, loads it and removes it.
+/// Writes `text` to a fresh file in its own temp dir (one per test name: the tests run in
+/// parallel and each removes its directory), loads it and removes it.
 fn load_text(name: &str, text: &str) -> (PathBuf, Result<MachineData, MachineDataError>) {
-    let dir = std::env::temp_dir().join(format!("rsm-machine-data-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("rsm-machine-data-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join(format!("{name}.json"));
     std::fs::write(&path, text).expect("write corrupted copy");
     let result = MachineData::load(&path);
-    // Clean up (the directory goes with the last file of this test binary).
+    // Clean up.
     let _ = std::fs::remove_file(&path);
     let _ = std::fs::remove_dir(&dir);
     (path, result)

@@ -1,8 +1,9 @@
 //! Benchmark: wall time of one 250 us control period of the plant, average and switching
 //! inverter models, at the paper's 58 N*m operating point at 157 rad/s (load machine and
-//! speed loop active, ideal DC link, defaults otherwise). Prints p50/p99/p99.9/max, and the
-//! number of flux-map evaluations per period (the FEM map is wrapped in a counter; the
-//! increment costs nothing measurable).
+//! speed loop active, ideal DC link, defaults otherwise). Prints p50/p99/p99.9/max, the
+//! number of flux-map inverses and of other flux-map evaluations per period, and how many
+//! inverses fell back to the Newton iteration (the FEM map is wrapped in a counter; the
+//! increments cost nothing measurable).
 //!
 //! `cargo bench -p rsm-plant --bench period`
 
@@ -16,12 +17,16 @@ use nalgebra::{Matrix2, Vector2};
 use rsm_config::{StartMode, VsiModel};
 use rsm_machine::FluxModel;
 use rsm_machine::fem::FemFluxMap;
+use rsm_machine::flux_model::{CurrentBox, FluxInverse, InverseSettings};
 use rsm_plant::{Plant, PlantParams, ShaftMode};
 
-/// The FEM map, counting its evaluations.
+/// The FEM map, counting its evaluations, its inverses and the inverses that needed Newton
+/// iterations.
 struct Counting {
     map: FemFluxMap,
     evaluations: Cell<u64>,
+    inverses: Cell<u64>,
+    newton_inverses: Cell<u64>,
 }
 
 impl FluxModel for Counting {
@@ -33,6 +38,23 @@ impl FluxModel for Counting {
     fn psi_and_jacobian(&self, i_dq_a: &Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
         self.evaluations.set(self.evaluations.get() + 1);
         self.map.psi_and_jacobian(i_dq_a)
+    }
+
+    fn inverse_with_jacobian(
+        &self,
+        psi_target_wb: &Vector2<f64>,
+        i_guess_a: &Vector2<f64>,
+        bounds: &CurrentBox,
+        settings: &InverseSettings,
+    ) -> (FluxInverse, Matrix2<f64>) {
+        self.inverses.set(self.inverses.get() + 1);
+        let (result, jacobian) =
+            self.map
+                .inverse_with_jacobian(psi_target_wb, i_guess_a, bounds, settings);
+        if !matches!(result, FluxInverse::Converged { iterations: 0, .. }) {
+            self.newton_inverses.set(self.newton_inverses.get() + 1);
+        }
+        (result, jacobian)
     }
 }
 
@@ -53,6 +75,8 @@ fn run(vsi: VsiModel) {
     let counting = Counting {
         map,
         evaluations: Cell::new(0),
+        inverses: Cell::new(0),
+        newton_inverses: Cell::new(0),
     };
     let mut plant = Plant::from_params(params, counting).expect("plant builds");
     let mut tracker = common::FluxTracker::new(&machine, plant.period_s());
@@ -72,17 +96,21 @@ fn run(vsi: VsiModel) {
         pending = tracker.actuation(&truth, &i_ref);
     }
     let evaluations = plant.flux_map().evaluations.get() as f64;
+    let inverses = plant.flux_map().inverses.get() as f64;
+    let newton_inverses = plant.flux_map().newton_inverses.get();
     let periods = (WARMUP_PERIODS + TIMED_PERIODS) as f64;
     let truth = plant.truth();
     times_us.sort_by(f64::total_cmp);
     println!(
         "{vsi:?}: one 250 us period: p50 {:.2} us, p99 {:.2} us, p99.9 {:.2} us, max {:.2} us \
-         ({TIMED_PERIODS} periods, {:.1} flux-map evaluations per period; end state torque \
+         ({TIMED_PERIODS} periods; per period {:.1} flux-map inverses and {:.1} other \
+         evaluations, {newton_inverses} inverses in all by Newton; end state torque \
          {:.2} N*m, speed {:.2} rad/s, i = ({:.2}, {:.2}) A)",
         percentile(&times_us, 0.5),
         percentile(&times_us, 0.99),
         percentile(&times_us, 0.999),
         times_us[times_us.len() - 1],
+        inverses / periods,
         evaluations / periods,
         truth.torque_rsm_nm,
         truth.omega_m_rad_s,

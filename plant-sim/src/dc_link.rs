@@ -20,6 +20,7 @@ pub fn supply_current_a(dc_link: &DcLinkConfig, u_dc_v: f64) -> f64 {
 /// `du_dc/dt` in V/s and the power the supply delivers into the link in W, for the total
 /// inverter DC current `i_load_a` (positive = drawn from the link). With `ideal` the
 /// voltage is constant and the source delivers (or absorbs) exactly `u_dc i_load`.
+#[inline]
 pub fn voltage_derivative_and_supply_power(
     dc_link: &DcLinkConfig,
     u_dc_v: f64,

@@ -34,10 +34,10 @@
 //! Classical RK4 with a fixed step; an interval of constant input is split into `n` equal
 //! steps of at most the configured step, so switching instants are met exactly.
 
-use nalgebra::{Matrix2, SVector, UnitComplex, Vector2};
+use nalgebra::{SVector, UnitComplex, Vector2};
 use rsm_config::DcLinkConfig;
 use rsm_machine::FluxModel;
-use rsm_machine::flux_model::{CurrentBox, FluxInverse, InverseSettings, current_from_flux};
+use rsm_machine::flux_model::{CurrentBox, FluxInverse, InverseSettings};
 
 use crate::angle::AngleCache;
 use crate::dc_link;
@@ -76,6 +76,21 @@ pub(crate) mod idx {
 
 /// The state vector (see the module documentation and [`idx`]).
 pub(crate) type State = SVector<f64, STATE_LEN>;
+
+/// Number of leading state components the right-hand side depends on (flux, PMSM
+/// current, speed, angle, DC link); the rest are quadratures (energy meters, voltage
+/// integral) that nothing reads back, so RK4 needs their stage values only in the final
+/// combination.
+pub(crate) const DYNAMIC_LEN: usize = 7;
+
+/// The leading [`DYNAMIC_LEN`] components of a state (what the right-hand side reads).
+pub(crate) type Dynamic = SVector<f64, DYNAMIC_LEN>;
+
+/// The dynamic part of `x`.
+#[inline]
+pub(crate) fn dynamic(x: &State) -> Dynamic {
+    x.fixed_rows::<DYNAMIC_LEN>(0).into_owned()
+}
 
 /// The RSM's voltage source over an interval.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -130,14 +145,15 @@ pub(crate) struct Model<M> {
     pub shaft: ShaftParams,
     /// Largest integration step in s.
     pub max_step_s: f64,
+    /// `1 / shaft.inertia_kg_m2`.
+    inverse_inertia_per_kg_m2: f64,
     rsm_angle: AngleCache,
     pmsm_angle: AngleCache,
-    /// Warm start of the flux-map inverse: the last solution (current and flux) and the
-    /// inverse differential inductance at a recent solution, for the linear predictor
-    /// `i_last + L^-1 (ψ - ψ_last)`.
+    /// Warm start of the flux-map inverse: the last solution. (A linear predictor
+    /// `i_last + L^-1 (ψ - ψ_last)` would save Newton iterations on the smooth map but puts
+    /// its arithmetic on the dependency chain of every stage; the closed-form bilinear
+    /// inverse only needs the cell, and the last solution's cell is almost always right.)
     i_last_a: Vector2<f64>,
-    psi_last_wb: Vector2<f64>,
-    inverse_inductance: Matrix2<f64>,
     /// Inverse evaluations whose flux lay outside the map (current held at the table edge).
     pub out_of_map_count: u64,
     /// Inverse evaluations that did not converge (best iterate used).
@@ -145,6 +161,7 @@ pub(crate) struct Model<M> {
 }
 
 /// Rotation by the angle whose cos/sin are given (nalgebra's unit complex number).
+#[inline]
 fn rotation(cos_sin: (f64, f64)) -> UnitComplex<f64> {
     UnitComplex::from_cos_sin_unchecked(cos_sin.0, cos_sin.1)
 }
@@ -171,44 +188,25 @@ impl<M: FluxModel> Model<M> {
             rsm_resistance_ohm,
             rsm_angle: AngleCache::new(rsm_pole_pairs * theta_m_rad),
             pmsm_angle: AngleCache::new(pmsm.pole_pairs * theta_m_rad),
+            inverse_inertia_per_kg_m2: 1.0 / shaft.inertia_kg_m2,
             pmsm,
             dc_link,
             shaft,
             max_step_s,
             i_last_a: Vector2::zeros(),
-            psi_last_wb: Vector2::zeros(),
-            inverse_inductance: Matrix2::zeros(),
             out_of_map_count: 0,
             inverse_failure_count: 0,
         }
     }
 
-    /// The warm start of the inverse for `psi_dq_wb`: the linear predictor from the last
-    /// solution (the predictor only saves Newton iterations; the result is the converged
-    /// inverse either way).
-    fn current_guess_a(&self, psi_dq_wb: &Vector2<f64>) -> Vector2<f64> {
-        let guess = self.i_last_a + self.inverse_inductance * (psi_dq_wb - self.psi_last_wb);
-        if guess.x.is_finite() && guess.y.is_finite() {
-            guess
-        } else {
-            self.i_last_a
-        }
-    }
-
-    /// Refreshes the predictor's inductance at the last solution (one map evaluation).
-    pub fn refresh_predictor(&mut self) {
-        let (_, inductance) = self.flux_map.psi_and_jacobian(&self.i_last_a);
-        self.inverse_inductance = inductance.try_inverse().unwrap_or_else(Matrix2::zeros);
-    }
-
-    /// The RSM current for the flux `psi_dq_wb` (guarded Newton inverse of the FEM map,
-    /// warm-started by the predictor). Outside the map the nearest boundary point is used
-    /// (the authors' inverse clamps at the grid edges, §3.3).
+    /// The RSM current for the flux `psi_dq_wb`: the map's inverse
+    /// ([`FluxModel::inverse_with_jacobian`]: closed form per cell on the bilinear FEM map,
+    /// guarded Newton otherwise), warm-started at the last solution. Outside the map the
+    /// nearest boundary point is used (the authors' inverse clamps at the grid edges, §3.3).
     pub fn rsm_current_a(&mut self, psi_dq_wb: &Vector2<f64>) -> Vector2<f64> {
-        let result = current_from_flux(
-            &self.flux_map,
+        let (result, _) = self.flux_map.inverse_with_jacobian(
             psi_dq_wb,
-            &self.current_guess_a(psi_dq_wb),
+            &self.i_last_a,
             &self.current_box,
             &self.inverse_settings,
         );
@@ -228,20 +226,19 @@ impl<M: FluxModel> Model<M> {
             }
         };
         self.i_last_a = i;
-        self.psi_last_wb = *psi_dq_wb;
         i
     }
 
     /// The RSM current for `psi_dq_wb` without touching the warm start or the counters
     /// (for observers: observing a run does not change it).
     pub fn rsm_current_peek_a(&self, psi_dq_wb: &Vector2<f64>) -> Vector2<f64> {
-        match current_from_flux(
-            &self.flux_map,
+        let (result, _) = self.flux_map.inverse_with_jacobian(
             psi_dq_wb,
-            &self.current_guess_a(psi_dq_wb),
+            &self.i_last_a,
             &self.current_box,
             &self.inverse_settings,
-        ) {
+        );
+        match result {
             FluxInverse::Converged { i_dq_a, .. }
             | FluxInverse::Unreachable { i_dq_a, .. }
             | FluxInverse::NotConverged { i_dq_a, .. } => i_dq_a,
@@ -257,7 +254,7 @@ impl<M: FluxModel> Model<M> {
     }
 
     /// Current, torques and the RSM rotation at state `x`.
-    pub fn outputs(&mut self, x: &State) -> Outputs {
+    pub fn outputs(&mut self, x: &Dynamic) -> Outputs {
         let psi = Vector2::new(x[idx::PSI_D], x[idx::PSI_Q]);
         let i = self.rsm_current_a(&psi);
         let i_pmsm = Vector2::new(x[idx::I_PMSM_D], x[idx::I_PMSM_Q]);
@@ -267,14 +264,14 @@ impl<M: FluxModel> Model<M> {
             torque_pmsm_nm: self.pmsm.torque_nm(&i_pmsm),
             rsm_rotation: rotation(
                 self.rsm_angle
-                    .cos_sin(self.rsm_pole_pairs * x[idx::THETA_M]),
+                    .cos_sin_in_step(self.rsm_pole_pairs * x[idx::THETA_M]),
             ),
         }
     }
 
     /// As [`Model::outputs`] without touching any cache (the inverse's warm start, the angle
     /// cache): reading the state never changes the simulation.
-    pub fn outputs_peek(&self, x: &State) -> Outputs {
+    pub fn outputs_peek(&self, x: &Dynamic) -> Outputs {
         let psi = Vector2::new(x[idx::PSI_D], x[idx::PSI_Q]);
         let i = self.rsm_current_peek_a(&psi);
         let i_pmsm = Vector2::new(x[idx::I_PMSM_D], x[idx::I_PMSM_Q]);
@@ -287,8 +284,9 @@ impl<M: FluxModel> Model<M> {
         }
     }
 
-    /// `dx/dt` at state `x` under `drive`.
-    pub fn derivative(&mut self, x: &State, drive: &Drive) -> State {
+    /// `dx/dt` at the state with dynamic part `x` under `drive` (the quadratures do not
+    /// enter the right-hand side).
+    pub fn derivative(&mut self, x: &Dynamic, drive: &Drive) -> State {
         let theta = x[idx::THETA_M];
         let held = matches!(drive.shaft, ShaftDrive::Held(_));
         let omega = match drive.shaft {
@@ -317,7 +315,10 @@ impl<M: FluxModel> Model<M> {
         let (di_pmsm, i_dc_pmsm) = if held {
             (Vector2::zeros(), 0.0)
         } else {
-            let rot = rotation(self.pmsm_angle.cos_sin(self.pmsm.pole_pairs * theta));
+            let rot = rotation(
+                self.pmsm_angle
+                    .cos_sin_in_step(self.pmsm.pole_pairs * theta),
+            );
             let leg_dq = rot.inverse_transform_vector(&drive.pmsm_leg_ab_per_v);
             let u = leg_dq * u_dc;
             let di = self
@@ -332,7 +333,7 @@ impl<M: FluxModel> Model<M> {
         let domega = if held {
             0.0
         } else {
-            (out.torque_rsm_nm + torque_pmsm + torque_friction) / self.shaft.inertia_kg_m2
+            (out.torque_rsm_nm + torque_pmsm + torque_friction) * self.inverse_inertia_per_kg_m2
         };
 
         // DC link.
@@ -365,13 +366,19 @@ impl<M: FluxModel> Model<M> {
         dx
     }
 
-    /// One classical RK4 step of length `h`.
+    /// One classical RK4 step of length `h`. The stage states are formed for the dynamic
+    /// components only (the quadratures' stage values are never read); every component's
+    /// result is the full RK4 combination. The stages' rotations rotate the step's start
+    /// angle ([`AngleCache::begin_step`]).
     pub fn rk4_step(&mut self, x: &State, h: f64, drive: &Drive) -> State {
-        self.refresh_predictor();
-        let k1 = self.derivative(x, drive);
-        let k2 = self.derivative(&(x + k1 * (0.5 * h)), drive);
-        let k3 = self.derivative(&(x + k2 * (0.5 * h)), drive);
-        let k4 = self.derivative(&(x + k3 * h), drive);
+        let theta = x[idx::THETA_M];
+        self.rsm_angle.begin_step(self.rsm_pole_pairs * theta);
+        self.pmsm_angle.begin_step(self.pmsm.pole_pairs * theta);
+        let x_dyn = dynamic(x);
+        let k1 = self.derivative(&x_dyn, drive);
+        let k2 = self.derivative(&(x_dyn + dynamic(&k1) * (0.5 * h)), drive);
+        let k3 = self.derivative(&(x_dyn + dynamic(&k2) * (0.5 * h)), drive);
+        let k4 = self.derivative(&(x_dyn + dynamic(&k3) * h), drive);
         x + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0)
     }
 

@@ -44,7 +44,7 @@ use rsm_machine::FluxModel;
 use rsm_machine::fem::{FemFluxMap, MachineData};
 
 use crate::error::PlantError;
-use crate::model::{Drive, Model, RsmSource, ShaftDrive, State, idx};
+use crate::model::{Drive, Model, RsmSource, ShaftDrive, State, dynamic, idx};
 use crate::params::{PlantParams, ShaftMode};
 use crate::pmsm::{PmsmCommand, PmsmController};
 use crate::sensors::{Sensors, wrap_angle_rad};
@@ -259,7 +259,7 @@ impl<M: FluxModel> Plant<M> {
 
     /// The measurement of the sensors now (consumes noise; call it once for `m_0`).
     pub fn sample(&mut self) -> Measurement {
-        let out = self.model.outputs_peek(&self.x);
+        let out = self.model.outputs_peek(&dynamic(&self.x));
         let i_ab = out.rsm_rotation.transform_vector(&out.i_rsm_dq_a);
         let reading = self.sensors.read(
             &abc_from_alpha_beta(&i_ab),
@@ -279,7 +279,7 @@ impl<M: FluxModel> Plant<M> {
 
     /// The true state now (reading it does not change the simulation).
     pub fn truth(&self) -> PlantTruth {
-        let out = self.model.outputs_peek(&self.x);
+        let out = self.model.outputs_peek(&dynamic(&self.x));
         PlantTruth {
             seq: self.k,
             t_s: self.time_s(),
@@ -382,12 +382,20 @@ impl<M: FluxModel> Plant<M> {
         }
         let i = self.pmsm_current_dq_a();
         let u_dc = self.x[idx::U_DC];
+        // The shaft torque sensor reads the RSM air-gap torque (the sensor's share of the
+        // inertia neglected); only the torque feed-forward uses it.
+        let torque_measured_nm = if self.pmsm.torque_feedforward() {
+            self.model.outputs_peek(&dynamic(&self.x)).torque_rsm_nm
+        } else {
+            0.0
+        };
         self.pmsm_command = self.pmsm.update(
             &i,
             self.x[idx::THETA_M],
             self.x[idx::OMEGA_M],
             speed_ref_rad_s,
             u_dc,
+            torque_measured_nm,
         );
         let svm = svm_from_alpha_beta(&self.pmsm_command.u_alpha_beta_v, u_dc);
         let next = alpha_beta_mean_from_duty(&svm.duty_abc, 1.0);
@@ -536,7 +544,7 @@ impl<M: FluxModel> Plant<M> {
 
     /// The RSM phase currents now.
     fn phase_currents_a(&self) -> Vector3<f64> {
-        let out = self.model.outputs_peek(&self.x);
+        let out = self.model.outputs_peek(&dynamic(&self.x));
         abc_from_alpha_beta(&out.rsm_rotation.transform_vector(&out.i_rsm_dq_a))
     }
 }

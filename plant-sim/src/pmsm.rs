@@ -14,8 +14,11 @@
 //!
 //! * speed reference through LPF1 (25 ms); measured speed `LPF2(LPF4(n_p ω_m)/n_p)`
 //!   (5 ms, 8 ms); `ω̂_el = LPF3(LPF4(n_p ω_m))` (2.5 ms);
-//! * speed PI `i_q* = sat(±i_max)(k_p e + ∫ k_i e)`, Forward Euler, integrating only when the
-//!   previous output was unsaturated; `i_d* = 0`;
+//! * speed PI `i_q* = sat(±i_max)(k_p e + ∫ k_i e + i_ff)`, Forward Euler, integrating only
+//!   when the previous output was unsaturated; `i_d* = 0`. `i_ff = 0` as the authors;
+//!   with `torque_feedforward` (not in the authors' model) `i_ff = -m̂_rsm / k_t`,
+//!   `k_t = 3/2 n_p ψ_PM`, from the shaft torque sensor's reading of the RSM torque at the
+//!   sampling instant, optionally through a Tustin LPF (same filter as LPF1-4);
 //! * current PI per axis with feed-forward `ω̂_el J ([ψ_PM; 0] + L i)`, each component
 //!   limited to ±350 V, `u = sat_disk(u_ff + u_PI)` (disk `u_dc/√3`), anti-windup flag from
 //!   the total voltage;
@@ -45,6 +48,7 @@ pub struct PmsmParams {
 impl PmsmParams {
     /// `di/dt` in A/s in the rotor frame for current `i_dq_a`, voltage `u_dq_v` and electrical
     /// speed `omega_el_rad_s`.
+    #[inline]
     pub fn current_derivative_a_s(
         &self,
         i_dq_a: &Vector2<f64>,
@@ -58,8 +62,15 @@ impl PmsmParams {
     }
 
     /// Electromagnetic torque in N*m: `3/2 n_p (ψ_d i_q - ψ_q i_d) = 3/2 n_p ψ_PM i_q`.
+    #[inline]
     pub fn torque_nm(&self, i_dq_a: &Vector2<f64>) -> f64 {
-        1.5 * self.pole_pairs * self.pm_flux_wb * i_dq_a.y
+        self.torque_constant_nm_per_a() * i_dq_a.y
+    }
+
+    /// `k_t = 3/2 n_p ψ_PM` in N*m/A.
+    #[inline]
+    pub fn torque_constant_nm_per_a(&self) -> f64 {
+        1.5 * self.pole_pairs * self.pm_flux_wb
     }
 }
 
@@ -108,6 +119,8 @@ pub struct PmsmCommand {
     pub speed_ref_filtered_rad_s: f64,
     /// Measured (filtered) speed in rad/s.
     pub speed_measured_rad_s: f64,
+    /// The torque feed-forward's share of the q-current reference in A (0 when off).
+    pub i_q_feedforward_a: f64,
 }
 
 /// The load machine's speed and current control.
@@ -121,6 +134,8 @@ pub struct PmsmController {
     lpf_speed_pre: TustinLpf,
     lpf_speed: TustinLpf,
     lpf_omega_el: TustinLpf,
+    /// The torque feed-forward's filter, `None` when the feed-forward is off.
+    lpf_torque: Option<TustinLpf>,
     speed_pi: AntiWindupPi,
     current_pi_d: AntiWindupPi,
     current_pi_q: AntiWindupPi,
@@ -145,6 +160,9 @@ impl PmsmController {
             lpf_speed_pre: lpf(params.speed_measurement_filter_time_constant_s),
             lpf_speed: lpf(params.speed_feedback_filter_time_constant_s),
             lpf_omega_el: lpf(params.feedforward_speed_filter_time_constant_s),
+            lpf_torque: params
+                .torque_feedforward
+                .then(|| lpf(params.torque_feedforward_filter_time_constant_s)),
             speed_pi: AntiWindupPi::new(
                 params.speed_kp_a_s_per_rad,
                 params.speed_ki_a_per_rad,
@@ -169,9 +187,15 @@ impl PmsmController {
         controller
     }
 
+    /// Whether the torque feed-forward is on (it then needs the torque reading).
+    pub fn torque_feedforward(&self) -> bool {
+        self.lpf_torque.is_some()
+    }
+
     /// One control period at the sampling instant: exact current `i_dq_a` (rotor frame),
-    /// shaft angle and speed, speed reference, measured DC-link voltage. Returns the voltage
-    /// reference to apply over the next period.
+    /// shaft angle and speed, speed reference, measured DC-link voltage, and the torque
+    /// sensor's reading of the RSM torque (used by the torque feed-forward only). Returns
+    /// the voltage reference to apply over the next period.
     pub fn update(
         &mut self,
         i_dq_a: &Vector2<f64>,
@@ -179,6 +203,7 @@ impl PmsmController {
         omega_m_rad_s: f64,
         speed_ref_rad_s: f64,
         u_dc_v: f64,
+        rsm_torque_measured_nm: f64,
     ) -> PmsmCommand {
         let n_p = self.machine.pole_pairs;
         let speed_ref = self.lpf_speed_ref.update(speed_ref_rad_s);
@@ -186,9 +211,12 @@ impl PmsmController {
         let speed_measured = self.lpf_speed.update(omega_el_pre / n_p);
         let omega_el_hat = self.lpf_omega_el.update(omega_el_pre);
 
-        // Speed PI -> q-current reference.
+        // Speed PI (+ torque feed-forward) -> q-current reference.
+        let i_q_feedforward = self.lpf_torque.as_mut().map_or(0.0, |lpf| {
+            -lpf.update(rsm_torque_measured_nm) / self.machine.torque_constant_nm_per_a()
+        });
         let speed_error = speed_ref - speed_measured;
-        let i_q_unsat = self.speed_pi.output(speed_error);
+        let i_q_unsat = self.speed_pi.output(speed_error) + i_q_feedforward;
         let i_q_ref = i_q_unsat.clamp(-self.current_limit_a, self.current_limit_a);
         self.speed_pi.advance(speed_error, i_q_ref != i_q_unsat);
 
@@ -215,6 +243,7 @@ impl PmsmController {
             i_q_ref_a: i_q_ref,
             speed_ref_filtered_rad_s: speed_ref,
             speed_measured_rad_s: speed_measured,
+            i_q_feedforward_a: i_q_feedforward,
         }
     }
 }

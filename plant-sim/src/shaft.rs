@@ -79,6 +79,7 @@ pub struct ShaftParams {
 
 impl ShaftParams {
     /// Friction torque on the shaft in N*m (zero when disabled).
+    #[inline]
     pub fn friction_torque_nm(&self, omega_m_rad_s: f64) -> f64 {
         self.friction
             .as_ref()

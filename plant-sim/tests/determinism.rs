@@ -1,6 +1,6 @@
 //! Same input, same bits: two runs of the switching model with dead time, sensor noise,
-//! friction and the non-ideal DC link give identical measurements and truth; seeded sensor
-//! noise repeats bit for bit and different seeds differ.
+//! friction, the non-ideal DC link and the torque feed-forward give identical measurements
+//! and truth; seeded sensor noise repeats bit for bit and different seeds differ.
 
 mod common;
 
@@ -32,6 +32,11 @@ fn noisy_config() -> (Config, MachineData) {
     config.plant.dc_link.ideal = false;
     config.plant.dead_time_s = 2e-6;
     config.plant.shaft.friction = true;
+    config.plant.load_machine.torque_feedforward = true;
+    config
+        .plant
+        .load_machine
+        .torque_feedforward_filter_time_constant_s = 1e-3;
     config.plant.sensors.current_noise_std_a = 0.2;
     config.plant.sensors.current_offset_a = [0.05, -0.02, 0.0];
     config.plant.sensors.current_lsb_a = 0.01;

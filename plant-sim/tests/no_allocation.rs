@@ -1,6 +1,6 @@
 //! The real-time path allocates nothing: `Plant::step` (average and switching, with dead
-//! time, noise and the non-ideal DC link) and `Plant::advance_dq_voltage`, counted by a
-//! global allocator of this test binary.
+//! time, noise, the non-ideal DC link and the filtered torque feed-forward) and
+//! `Plant::advance_dq_voltage`, counted by a global allocator of this test binary.
 
 mod common;
 
@@ -46,6 +46,11 @@ fn stepping_does_not_allocate() {
     config.plant.sensors.speed_noise_std_rad_s = 0.1;
     config.plant.sensors.dc_link_noise_std_v = 0.5;
     config.plant.shaft.friction = true;
+    config.plant.load_machine.torque_feedforward = true;
+    config
+        .plant
+        .load_machine
+        .torque_feedforward_filter_time_constant_s = 1e-3;
     let i_ref = common::mtpa_current_a(&machine, 58.0);
     for vsi in [VsiModel::Average, VsiModel::Switching] {
         config.plant.vsi = vsi;

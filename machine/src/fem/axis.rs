@@ -15,15 +15,30 @@ pub(crate) struct Weights {
 }
 
 /// A strictly increasing grid with at least two nodes (validated by the data loader).
+///
+/// The cell search is O(1) on a uniform grid (detected at construction: every width equal
+/// to the first to 1e-12 relative, as the FEM grid's 4 A steps), a binary search otherwise;
+/// both give the same cell (the uniform guess is corrected against the nodes).
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Axis {
     nodes: Vec<f64>,
+    /// `1 / (x_j+1 - x_j)` per cell.
+    inverse_widths: Vec<f64>,
+    /// `1 / width` when the grid is uniform.
+    uniform_inverse_width: Option<f64>,
 }
 
 impl Axis {
     pub fn new(nodes: &[f64]) -> Self {
+        let widths: Vec<f64> = nodes.windows(2).map(|w| w[1] - w[0]).collect();
+        let first_width = widths.first().copied().unwrap_or(f64::NAN);
+        let uniform = widths
+            .iter()
+            .all(|&h| (h - first_width).abs() <= 1e-12 * first_width.abs());
         Self {
             nodes: nodes.to_vec(),
+            inverse_widths: widths.iter().map(|h| 1.0 / h).collect(),
+            uniform_inverse_width: (uniform && first_width > 0.0).then(|| 1.0 / first_width),
         }
     }
 
@@ -39,15 +54,53 @@ impl Axis {
         self.nodes[self.nodes.len() - 1]
     }
 
-    /// The cell `[x_j, x_j+1]` holding `x` (interior nodes start their right cell; the
-    /// last node ends the last cell), with its local coordinate `t` and width. `x` must be
-    /// inside the grid or NaN (NaN gives cell 0 and `t = NaN`).
+    /// Number of cells (`len() - 1`).
+    pub fn cells(&self) -> usize {
+        self.nodes.len() - 1
+    }
+
+    /// Lower node of cell `j`, its width and the inverse of its width (`j < cells()`).
+    #[inline]
+    pub fn cell_origin(&self, j: usize) -> (f64, f64, f64) {
+        (
+            self.nodes[j],
+            self.nodes[j + 1] - self.nodes[j],
+            self.inverse_widths[j],
+        )
+    }
+
+    /// Index of the cell `[x_j, x_j+1]` holding `x` (interior nodes start their right
+    /// cell; the last node ends the last cell; below the grid or NaN: 0, above: the last).
+    #[inline]
+    pub fn cell_index(&self, x: f64) -> usize {
+        let last_cell = self.nodes.len() - 2;
+        match self.uniform_inverse_width {
+            Some(inverse_width) => {
+                // Uniform guess (saturating float-to-int cast, NaN gives 0; i32 converts
+                // in fewer instructions than usize), then corrected by one node either way
+                // against rounding.
+                let guess = ((x - self.nodes[0]) * inverse_width) as i32;
+                let mut j = usize::try_from(guess.max(0)).unwrap_or(0).min(last_cell);
+                if j > 0 && x < self.nodes[j] {
+                    j -= 1;
+                } else if j < last_cell && x >= self.nodes[j + 1] {
+                    j += 1;
+                }
+                j
+            }
+            None => self
+                .nodes
+                .partition_point(|&node| node <= x)
+                .saturating_sub(1)
+                .min(last_cell),
+        }
+    }
+
+    /// The cell holding `x` (see [`Axis::cell_index`]) with its local coordinate `t` and
+    /// width. `x` must be inside the grid or NaN (NaN gives `t = NaN`). `t` is a true
+    /// division, so it is exactly 1 at the last node (bit-exact table values there).
     fn cell(&self, x: f64) -> (usize, f64, f64) {
-        let j = self
-            .nodes
-            .partition_point(|&node| node <= x)
-            .saturating_sub(1)
-            .min(self.nodes.len() - 2);
+        let j = self.cell_index(x);
         let (x0, x1) = (self.nodes[j], self.nodes[j + 1]);
         let h = x1 - x0;
         (j, (x - x0) / h, h)
@@ -57,8 +110,8 @@ impl Axis {
     /// node and the derivative is zero (the exact derivative of the clamped interpolant).
     pub fn linear(&self, x: f64) -> Weights {
         let inside = !(x < self.first() || x > self.last());
-        let (j, t, h) = self.cell(x.clamp(self.first(), self.last()));
-        let d = if inside { 1.0 / h } else { 0.0 };
+        let (j, t, _) = self.cell(x.clamp(self.first(), self.last()));
+        let d = if inside { self.inverse_widths[j] } else { 0.0 };
         Weights {
             j,
             value: [1.0 - t, t],

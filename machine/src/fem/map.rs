@@ -5,7 +5,9 @@ use nalgebra::{Matrix2, Vector2};
 use super::axis::{Axis, Weights};
 use super::data::{FemTables, MachineData};
 use super::error::InvalidField;
-use crate::flux_model::{CurrentBox, FluxModel};
+use crate::flux_model::{
+    CurrentBox, FluxInverse, FluxModel, InverseSettings, current_and_jacobian_from_flux,
+};
 
 /// How [`FemFluxMap`] interpolates between the FEM grid points. Both reproduce the table
 /// values exactly (bit for bit) at the grid points.
@@ -36,6 +38,65 @@ pub enum Interpolation {
 /// Node data of one flux component: value, d/di_d, d/di_q and d2/(di_d di_q).
 type Node = [f64; 4];
 
+/// The corner values of one cell for the bilinear map, per component `[psi_d, psi_q]`:
+/// `[f00, f10, f01, f11]` with the first index along i_d, the second along i_q (one cache
+/// line per cell).
+type CellCorners = [[f64; 4]; 2];
+
+/// One cell's bilinear patch in the form the closed-form inverse uses:
+/// `psi(u, v) = origin + e u + f v + g u v` with the local coordinates
+/// `u = (i_d - i_d0) / width_d`, `v = (i_q - i_q0) / width_q` in `[0, 1]`, and the
+/// constant cross products of the quadratics ([`solve_patch`]).
+#[derive(Debug, Clone, PartialEq)]
+struct Patch {
+    origin: Vector2<f64>,
+    e: Vector2<f64>,
+    f: Vector2<f64>,
+    g: Vector2<f64>,
+    g_x_e: f64,
+    g_x_f: f64,
+    e_x_f: f64,
+    /// Lower-left corner `(i_d0, i_q0)` in A, widths and inverse widths.
+    corner_a: Vector2<f64>,
+    width_a: Vector2<f64>,
+    inverse_width_per_a: Vector2<f64>,
+}
+
+/// `a x b = a_1 b_2 - a_2 b_1`.
+#[inline]
+fn cross(a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+    a.x * b.y - a.y * b.x
+}
+
+impl Patch {
+    fn new(corners: &CellCorners, corner_a: Vector2<f64>, width_a: Vector2<f64>) -> Self {
+        let [d, q] = corners;
+        let e = Vector2::new(d[1] - d[0], q[1] - q[0]);
+        let f = Vector2::new(d[2] - d[0], q[2] - q[0]);
+        let g = Vector2::new(d[3] - d[1] - d[2] + d[0], q[3] - q[1] - q[2] + q[0]);
+        Self {
+            origin: Vector2::new(d[0], q[0]),
+            e,
+            f,
+            g,
+            g_x_e: cross(&g, &e),
+            g_x_f: cross(&g, &f),
+            e_x_f: cross(&e, &f),
+            corner_a,
+            width_a,
+            inverse_width_per_a: width_a.map(|w| 1.0 / w),
+        }
+    }
+}
+
+/// Cells the closed-form inverse walks through before it hands over to the Newton inverse.
+const MAX_CELL_WALK: usize = 12;
+
+/// Local coordinates this far outside `[0, 1]` (relative to the cell width) still count as
+/// inside the cell: the neighbouring patch agrees there to ~1e-14 Wb, and a solution on a
+/// grid line must not bounce between the two cells.
+const CELL_EDGE_TOLERANCE: f64 = 1e-12;
+
 /// The FEM flux map psi(i), interpolated as chosen (see [`Interpolation`]).
 ///
 /// Evaluation is allocation-free, panic-free (NaN in gives NaN out) and deterministic.
@@ -46,6 +107,12 @@ pub struct FemFluxMap {
     i_q: Axis,
     /// `[psi_d nodes, psi_q nodes]`, each indexed `k * n_id + j` (k: i_q, j: i_d).
     nodes: [Vec<Node>; 2],
+    /// Corner values per cell for the bilinear map, indexed `k * (n_id - 1) + j`.
+    cells: Vec<CellCorners>,
+    /// The same cells as patches for the closed-form inverse, same indexing.
+    patches: Vec<Patch>,
+    /// The table range.
+    current_box: CurrentBox,
 }
 
 impl FemFluxMap {
@@ -68,11 +135,33 @@ impl FemFluxMap {
         let i_d = Axis::new(&tables.i_d_a);
         let i_q = Axis::new(&tables.i_q_a);
         let nodes = [&tables.psi_d_wb, &tables.psi_q_wb].map(|t| node_data(&i_d, &i_q, t));
+        let cells = cell_corners(&i_d, &i_q, &nodes);
+        let patches = cells
+            .iter()
+            .enumerate()
+            .map(|(index, corners)| {
+                let (j, k) = (index % i_d.cells(), index / i_d.cells());
+                let (x0, width_d, _) = i_d.cell_origin(j);
+                let (y0, width_q, _) = i_q.cell_origin(k);
+                Patch::new(
+                    corners,
+                    Vector2::new(x0, y0),
+                    Vector2::new(width_d, width_q),
+                )
+            })
+            .collect();
+        let current_box = CurrentBox {
+            min_dq_a: Vector2::new(i_d.first(), i_q.first()),
+            max_dq_a: Vector2::new(i_d.last(), i_q.last()),
+        };
         Self {
             interpolation,
             i_d,
             i_q,
             nodes,
+            cells,
+            patches,
+            current_box,
         }
     }
 
@@ -83,16 +172,96 @@ impl FemFluxMap {
 
     /// The table range (for the FEM data ±40 A on both axes), the box of the inverse.
     pub fn current_box(&self) -> CurrentBox {
-        CurrentBox {
-            min_dq_a: Vector2::new(self.i_d.first(), self.i_q.first()),
-            max_dq_a: Vector2::new(self.i_d.last(), self.i_q.last()),
-        }
+        self.current_box
     }
 
     fn weights(&self, i_dq_a: &Vector2<f64>) -> (Weights, Weights) {
         match self.interpolation {
             Interpolation::Bilinear => (self.i_d.linear(i_dq_a.x), self.i_q.linear(i_dq_a.y)),
             Interpolation::Hermite => (self.i_d.hermite(i_dq_a.x), self.i_q.hermite(i_dq_a.y)),
+        }
+    }
+
+    /// Value and both partial derivatives of both components on the bilinear map (the
+    /// Hermite evaluation without its slope terms, which are zero for this map).
+    fn evaluate_bilinear(&self, i_dq_a: &Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
+        let (wd, wq) = (self.i_d.linear(i_dq_a.x), self.i_q.linear(i_dq_a.y));
+        let cell = &self.cells[wq.j * self.i_d.cells() + wd.j];
+        let component = |c: &[f64; 4]| {
+            let low = wd.value[0] * c[0] + wd.value[1] * c[1];
+            let high = wd.value[0] * c[2] + wd.value[1] * c[3];
+            let d_low = wd.d_value[0] * c[0] + wd.d_value[1] * c[1];
+            let d_high = wd.d_value[0] * c[2] + wd.d_value[1] * c[3];
+            (
+                wq.value[0] * low + wq.value[1] * high,
+                wq.value[0] * d_low + wq.value[1] * d_high,
+                wq.d_value[0] * low + wq.d_value[1] * high,
+            )
+        };
+        let (psi_d, l_dd, l_dq) = component(&cell[0]);
+        let (psi_q, l_qd, l_qq) = component(&cell[1]);
+        (
+            Vector2::new(psi_d, psi_q),
+            Matrix2::new(l_dd, l_dq, l_qd, l_qq),
+        )
+    }
+
+    /// Closed-form inverse of the bilinear map: from the cell of `i_guess_a`, solve the
+    /// cell's bilinear patch for the local coordinates ([`solve_patch`]), walk to the
+    /// neighbouring cell the solution points to until it lies in its own cell. `None` when
+    /// the walk leaves the table, does not settle within [`MAX_CELL_WALK`] cells or meets
+    /// a degenerate patch (the caller then uses the guarded Newton inverse).
+    #[inline]
+    fn bilinear_inverse(
+        &self,
+        psi_target_wb: &Vector2<f64>,
+        i_guess_a: &Vector2<f64>,
+    ) -> Option<BilinearSolution> {
+        let (cells_d, cells_q) = (self.i_d.cells(), self.i_q.cells());
+        let mut j_d = self.i_d.cell_index(i_guess_a.x);
+        let mut j_q = self.i_q.cell_index(i_guess_a.y);
+        for _ in 0..MAX_CELL_WALK {
+            let patch = self.patches.get(j_q * cells_d + j_d)?;
+            let (u, v) = solve_patch(patch, psi_target_wb)?;
+            let (step_d, step_q) = (cell_step(u, cells_d), cell_step(v, cells_q));
+            if step_d == 0 && step_q == 0 {
+                return Some(self.patch_solution(patch, u, v, psi_target_wb));
+            }
+            let next_d = j_d.saturating_add_signed(step_d).min(cells_d - 1);
+            let next_q = j_q.saturating_add_signed(step_q).min(cells_q - 1);
+            if (next_d, next_q) == (j_d, j_q) {
+                return None;
+            }
+            (j_d, j_q) = (next_d, next_q);
+        }
+        None
+    }
+
+    /// Current, residual and Jacobian of the solution `(u, v)` on `patch`.
+    #[inline]
+    fn patch_solution(
+        &self,
+        patch: &Patch,
+        u: f64,
+        v: f64,
+        psi_target_wb: &Vector2<f64>,
+    ) -> BilinearSolution {
+        let unclamped = patch.corner_a + patch.width_a.component_mul(&Vector2::new(u, v));
+        let i_dq_a = self.current_box.clamp(&unclamped);
+        // At the table edge the tolerated overshoot is clamped away: evaluate there.
+        let (u, v) = if i_dq_a == unclamped {
+            (u, v)
+        } else {
+            let local = (i_dq_a - patch.corner_a).component_mul(&patch.inverse_width_per_a);
+            (local.x, local.y)
+        };
+        let psi = patch.origin + patch.e * u + patch.f * v + patch.g * (u * v);
+        let d_du = (patch.e + patch.g * v) * patch.inverse_width_per_a.x;
+        let d_dv = (patch.f + patch.g * u) * patch.inverse_width_per_a.y;
+        BilinearSolution {
+            i_dq_a,
+            residual_wb: (psi - psi_target_wb).amax(),
+            jacobian_h: Matrix2::from_columns(&[d_du, d_dv]),
         }
     }
 
@@ -118,13 +287,104 @@ impl FemFluxMap {
     }
 }
 
+/// A solution of the closed-form bilinear inverse.
+struct BilinearSolution {
+    i_dq_a: Vector2<f64>,
+    residual_wb: f64,
+    jacobian_h: Matrix2<f64>,
+}
+
+/// The cell step along one axis for the local coordinate `t`: 0 inside the cell (with
+/// [`CELL_EDGE_TOLERANCE`]), otherwise `floor(t)` (at most the number of cells), halved
+/// beyond two cells: far from the target the walk's estimate overshoots on the saturating
+/// map, and full jumps would bounce between the table edges.
+#[inline]
+fn cell_step(t: f64, cells: usize) -> isize {
+    if (-CELL_EDGE_TOLERANCE..=1.0 + CELL_EDGE_TOLERANCE).contains(&t) {
+        0
+    } else {
+        // Saturating cast: a far-away extrapolation jumps at most across the grid.
+        let jump = t.floor().clamp(-(cells as f64), cells as f64) as isize;
+        if jump.abs() <= 2 { jump } else { jump / 2 }
+    }
+}
+
+/// Local coordinates `(u, v)` with `patch(u, v) = psi_target` on the bilinear patch
+/// `p(u, v) = origin + e u + f v + g u v` ([`Patch`]), `h = psi_target - origin`.
+///
+/// Eliminating `v` (cross product with `f + g u`) leaves `a_u u^2 + b_u u + c_u = 0` with
+/// `a_u = g x e`, `b_u = h x g - e x f`, `c_u = h x f`; eliminating `u` (cross product
+/// with `e + g v`) leaves `a_v v^2 + b_v v + c_v = 0` with `a_v = g x f`,
+/// `b_v = h x g + e x f`, `c_v = h x e`. Of each quadratic the root continuing the
+/// parallelogram solution (`a -> 0`) is `c / q`, `q = -(b + sign(b) sqrt(b^2 - 4 a c)) / 2`
+/// (no cancellation); the two are solved independently (short dependency chain), their
+/// consistency is checked by the caller's residual. When that pair lies outside the cell,
+/// the other roots `q / a` are tried. For a negative discriminant (no solution on this
+/// patch) the parallelogram solution, for the walk only (inside the cell the caller's
+/// residual check rejects it). `None` for a degenerate patch.
+#[inline]
+fn solve_patch(patch: &Patch, psi_target_wb: &Vector2<f64>) -> Option<(f64, f64)> {
+    let h = psi_target_wb - patch.origin;
+    let h_x_g = cross(&h, &patch.g);
+    let root = |a: f64, b: f64, c: f64| {
+        let discriminant = b * b - 4.0 * a * c;
+        let q = -0.5 * (b + discriminant.sqrt().copysign(b));
+        (discriminant >= 0.0).then_some((c / q, q / a))
+    };
+    let roots = (
+        root(patch.g_x_e, h_x_g - patch.e_x_f, cross(&h, &patch.f)),
+        root(patch.g_x_f, h_x_g + patch.e_x_f, cross(&h, &patch.e)),
+    );
+    let (Some((u, u_other)), Some((v, v_other))) = roots else {
+        // No real solution on this patch (far from the target, the extrapolated patch
+        // folds): the parallelogram solution shows the way to walk.
+        return parallelogram(patch, &h);
+    };
+    if !(u.is_finite() && v.is_finite()) {
+        return None;
+    }
+    let inside = |t: f64| (-CELL_EDGE_TOLERANCE..=1.0 + CELL_EDGE_TOLERANCE).contains(&t);
+    if inside(u) && inside(v) {
+        return Some((u, v));
+    }
+    // The other roots (finite only for a non-degenerate quadratic), in any combination.
+    let other = [(u_other, v), (u, v_other), (u_other, v_other)]
+        .into_iter()
+        .find(|&(u, v)| inside(u) && inside(v));
+    if other.is_some() {
+        return other;
+    }
+    // Outside the cell: beyond the neighbours the parallelogram solution shows the way
+    // more reliably than the patch extrapolated that far (it folds on the saturating map).
+    let near = |t: f64| (-1.0..=2.0).contains(&t);
+    if near(u) && near(v) {
+        Some((u, v))
+    } else {
+        parallelogram(patch, &h)
+    }
+}
+
+/// The solution of the patch without its twist (`g = 0`): `h = e u + f v`, for the walk
+/// only.
+fn parallelogram(patch: &Patch, h: &Vector2<f64>) -> Option<(f64, f64)> {
+    let u = cross(h, &patch.f) / patch.e_x_f;
+    let v = -cross(h, &patch.e) / patch.e_x_f;
+    (u.is_finite() && v.is_finite()).then_some((u, v))
+}
+
 impl FluxModel for FemFluxMap {
     fn psi_dq_wb(&self, i_dq_a: &Vector2<f64>) -> Vector2<f64> {
+        if self.interpolation == Interpolation::Bilinear {
+            return self.evaluate_bilinear(i_dq_a).0;
+        }
         let (wd, wq) = self.weights(i_dq_a);
         Vector2::new(self.evaluate(0, &wd, &wq).0, self.evaluate(1, &wd, &wq).0)
     }
 
     fn psi_and_jacobian(&self, i_dq_a: &Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
+        if self.interpolation == Interpolation::Bilinear {
+            return self.evaluate_bilinear(i_dq_a);
+        }
         let (wd, wq) = self.weights(i_dq_a);
         let (psi_d, l_dd, l_dq) = self.evaluate(0, &wd, &wq);
         let (psi_q, l_qd, l_qq) = self.evaluate(1, &wd, &wq);
@@ -133,6 +393,64 @@ impl FluxModel for FemFluxMap {
             Matrix2::new(l_dd, l_dq, l_qd, l_qq),
         )
     }
+
+    /// The bilinear map: the closed-form per-cell inverse (in the cell of `i_guess_a`, the
+    /// patch `psi = f00 + e u + f v + g u v` solved for the local coordinates by one
+    /// quadratic per axis, walking to the cell the solution points to; `iterations = 0`,
+    /// the residual evaluated on the solving cell's patch, the Jacobian of that patch;
+    /// the guess only matters through its cell), when `bounds` is the table range and
+    /// the target lies in the table; otherwise, or when the closed form misses the
+    /// tolerance, the guarded Newton inverse [`current_and_jacobian_from_flux`] (from the
+    /// closed-form result when there is one). The Hermite map: the Newton inverse.
+    fn inverse_with_jacobian(
+        &self,
+        psi_target_wb: &Vector2<f64>,
+        i_guess_a: &Vector2<f64>,
+        bounds: &CurrentBox,
+        settings: &InverseSettings,
+    ) -> (FluxInverse, Matrix2<f64>) {
+        // One sum is finite only if every term is (non-finite or huge input goes to the
+        // Newton inverse, which reports it).
+        let closed_form = self.interpolation == Interpolation::Bilinear
+            && *bounds == self.current_box
+            && (psi_target_wb.x + psi_target_wb.y + i_guess_a.x + i_guess_a.y).is_finite()
+            && settings.tolerance_wb >= 0.0;
+        let mut guess = *i_guess_a;
+        if closed_form && let Some(solution) = self.bilinear_inverse(psi_target_wb, i_guess_a) {
+            if solution.residual_wb <= settings.tolerance_wb {
+                return (
+                    FluxInverse::Converged {
+                        i_dq_a: solution.i_dq_a,
+                        iterations: 0,
+                        residual_wb: solution.residual_wb,
+                    },
+                    solution.jacobian_h,
+                );
+            }
+            guess = solution.i_dq_a;
+        }
+        current_and_jacobian_from_flux(self, psi_target_wb, &guess, bounds, settings)
+    }
+}
+
+/// Corner values of every cell of the bilinear map.
+fn cell_corners(i_d: &Axis, i_q: &Axis, nodes: &[Vec<Node>; 2]) -> Vec<CellCorners> {
+    let n_id = i_d.len();
+    let mut cells = Vec::with_capacity(i_d.cells() * i_q.cells());
+    for k in 0..i_q.cells() {
+        for j in 0..i_d.cells() {
+            let corners = |c: &Vec<Node>| {
+                [
+                    c[k * n_id + j][0],
+                    c[k * n_id + j + 1][0],
+                    c[(k + 1) * n_id + j][0],
+                    c[(k + 1) * n_id + j + 1][0],
+                ]
+            };
+            cells.push([corners(&nodes[0]), corners(&nodes[1])]);
+        }
+    }
+    cells
 }
 
 /// Values and PCHIP slopes of one `[n_iq][n_id]` table.
