@@ -49,6 +49,35 @@ enum Command {
     /// |R_s i_ref + omega J psi_ref| <= u_dc/sqrt(3) (eq. 19; the larger root of eq. 20) and
     /// omega_m* = omega / n_p.
     SpeedLimit(commands::speed_limit::SpeedLimitArgs),
+    /// The plant emulator on its own (model validation).
+    #[command(subcommand)]
+    Plant(commands::plant::PlantCommand),
+    /// Run plant and controller in lockstep in one process over a scenario.
+    ///
+    /// The plant emulator and the current controller run cycle by cycle with the
+    /// one-period actuation delay (eq. 11): measurement k -> controller feedback ->
+    /// actuation applied over period k+1, then the controller's preparation. Prints a
+    /// summary (current tracking error against the MTPA reference, voltage-limit
+    /// violations, solver failures, compute time, and per torque step the settling time,
+    /// steady-state error and voltage saturation), or JSON with --json; --csv writes every
+    /// cycle.
+    Simulate(commands::simulate::SimulateArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(commands::bench::BenchCommand),
+    /// Replay a recording: republish its inputs to a live controller, or re-run a
+    /// controller in-process against them (--rerun) and compare with what was recorded.
+    Replay(commands::replay::ReplayArgs),
+    /// Draw the paper's figures (PNG) of a recording and write its summary.json.
+    Report(commands::report::ReportArgs),
+    /// Run the HIL process set: plant, controller and recorder as separate processes.
+    ///
+    /// Starts the three processes over iceoryx2 on a fresh run id, waits until all are
+    /// connected, runs the scenario (realtime: the plant wakes at absolute deadlines of
+    /// 1/rate_hz; lockstep: it waits for each actuation), stops them and prints the cycles,
+    /// deadline misses, turnaround p50/p99/p99.9/max with its breakdown, the tracking error
+    /// and the recording. Exits non-zero naming the process if one of them fails.
+    Run(commands::run::RunArgs),
 }
 
 fn main() -> ExitCode {
@@ -58,6 +87,12 @@ fn main() -> ExitCode {
         Command::FitFlux(args) => commands::fit_flux::run(args),
         Command::Mtpa(args) => commands::mtpa::run(args),
         Command::SpeedLimit(args) => commands::speed_limit::run(args),
+        Command::Plant(command) => commands::plant::run(command),
+        Command::Simulate(args) => commands::simulate::run(args),
+        Command::Bench(command) => commands::bench::run(command),
+        Command::Run(args) => commands::run::run(args),
+        Command::Replay(args) => commands::replay::run(args),
+        Command::Report(args) => commands::report::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -96,7 +96,8 @@ impl RunConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerWaitConfig {
-    /// `spin` (default), `event` or `sleep_spin`.
+    /// `spin`, `event` (default: fewest deadline misses measured without SCHED_FIFO on
+    /// a 2-vCPU machine, see the README) or `sleep_spin`.
     pub strategy: WaitStrategy,
     /// For `sleep_spin`: how long before the expected sample the controller stops
     /// sleeping, in s, in [0, 1/rate_hz). Default 100e-6.
@@ -106,7 +107,7 @@ pub struct ControllerWaitConfig {
 impl Default for ControllerWaitConfig {
     fn default() -> Self {
         Self {
-            strategy: WaitStrategy::Spin,
+            strategy: WaitStrategy::Event,
             spin_margin_s: 100e-6,
         }
     }

@@ -1,0 +1,347 @@
+//! `rsm-hil run`: the HIL process set ([`rsm_hil::hil::launcher`]): plant, controller and
+//! recorder as separate processes over iceoryx2, a summary of the deadline monitor and the
+//! tracking, and the recording.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::{Args, ValueEnum};
+use rsm_config::{Config, ConfigError, RunMode};
+use rsm_hil::hil::launcher::{LaunchOptions, RunOutcome, launch, sibling_bin_dir};
+use rsm_hil::hil::recorder::PercentilesUs;
+use rsm_hil::simulation::{controller_name, cycle_count};
+
+use crate::commands::simulate::ControllerArg;
+
+/// How the plant paces the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ModeArg {
+    /// Absolute periodic wake-ups at the rate (CLOCK_MONOTONIC).
+    Realtime,
+    /// The plant waits for each actuation: deterministic, as fast as possible.
+    Lockstep,
+}
+
+/// Arguments of `rsm-hil run`.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Run configuration.
+    #[arg(long, value_name = "FILE", default_value = "config/default.toml")]
+    pub config: PathBuf,
+    /// Scenario: a name in the configuration's `run.scenarios_directory`, or a TOML file
+    /// (contains `/` or ends in `.toml`; relative to the working directory). Default: the
+    /// configuration's `run.scenario`.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub scenario: Option<String>,
+    /// Controller (default: the configuration's `controller.kind`).
+    #[arg(long, value_enum)]
+    pub controller: Option<ControllerArg>,
+    /// Pacing (default: the configuration's `run.mode`).
+    #[arg(long, value_enum)]
+    pub mode: Option<ModeArg>,
+    /// Control and PWM rate in Hz (default: `run.rate_hz`). The turnaround budget and the
+    /// sleep-then-spin margin are capped at one period and half a period, and the plant's
+    /// internal step becomes the largest one not above `plant.internal_step_s` that divides
+    /// the period.
+    #[arg(long, value_name = "HZ")]
+    pub rate_hz: Option<f64>,
+    /// Duration in s (default: the scenario's).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// The MCAP file to write (default: a timestamped file in `recording.directory`, or none
+    /// with `recording.enabled = false`).
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+    /// Print the summary as JSON: {"run_id", "mode", "controller", "scenario", "rate_hz",
+    /// "cycles", "deadline_misses", "fallback_periods", "overruns", "safe_state",
+    /// "turnaround_us": {"p50", "p99", "p999", "max"}, "transport_in_us", "ekf_us",
+    /// "feedback_us", "transport_out_us" (each as turnaround_us),
+    /// "turnaround_histogram_25us", "rms_current_error_a", "lost_samples",
+    /// "unanswered_measurements", "recording",
+    /// "recording_bytes", "wall_s" (from the plant's start), "loop_s" (the plant's loop), "stop_ms",
+    /// "failure", "interrupted"}.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The configuration of `args` with its overrides applied and checked.
+fn resolve_config(args: &RunArgs) -> anyhow::Result<Config> {
+    let mut config = Config::load(&args.config)?;
+    if let Some(kind) = args.controller {
+        config.controller.kind = kind.into();
+    }
+    if let Some(mode) = args.mode {
+        config.run.mode = match mode {
+            ModeArg::Realtime => RunMode::Realtime,
+            ModeArg::Lockstep => RunMode::Lockstep,
+        };
+    }
+    if let Some(rate_hz) = args.rate_hz {
+        config.run.rate_hz = rate_hz;
+        let period_s = 1.0 / rate_hz;
+        if rate_hz.is_finite() && rate_hz > 0.0 {
+            config.run.deadline_budget_s = config.run.deadline_budget_s.min(period_s);
+            config.run.controller_wait.spin_margin_s =
+                config.run.controller_wait.spin_margin_s.min(0.5 * period_s);
+            // The plant's internal step must divide the period: the largest such step not
+            // above the configured one.
+            let step_s = config.plant.internal_step_s;
+            if step_s > 0.0 {
+                let steps = (period_s / step_s * (1.0 - 1e-12)).ceil().max(1.0);
+                config.plant.internal_step_s = period_s / steps;
+            }
+        }
+    }
+    if let Some(scenario) = &args.scenario {
+        let is_path = scenario.contains('/') || scenario.ends_with(".toml");
+        config.run.scenario = if is_path && Path::new(scenario).is_relative() {
+            std::path::absolute(scenario)
+                .with_context(|| format!("--scenario {scenario}"))?
+                .display()
+                .to_string()
+        } else {
+            scenario.clone()
+        };
+    }
+    let problems = config.problems();
+    if !problems.is_empty() {
+        return Err(ConfigError::Invalid {
+            path: args.config.clone(),
+            problems,
+        }
+        .into());
+    }
+    Ok(config)
+}
+
+/// `YYYYMMDDTHHMMSSZ` of the current UTC time (days to civil date: H. Hinnant's algorithm).
+fn utc_timestamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let days = (secs / 86_400) as i64;
+    let rem = secs % 86_400;
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}{month:02}{day:02}T{:02}{:02}{:02}Z",
+        rem / 3_600,
+        rem % 3_600 / 60,
+        rem % 60
+    )
+}
+
+/// Runs `rsm-hil run`.
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&args)?;
+    let scenario = config.load_scenario()?;
+    let period_s = config.run.period_s();
+    let cycles = match args.duration {
+        Some(d) if d.is_finite() && d > 0.0 => Some((d / period_s).ceil() as u64),
+        Some(d) => bail!("--duration {d}: must be a positive number of seconds"),
+        None => None,
+    };
+    let cycles_planned = cycles.unwrap_or(cycle_count(&scenario, period_s) as u64);
+    let mode = match config.run.mode {
+        RunMode::Realtime => "realtime",
+        RunMode::Lockstep => "lockstep",
+    };
+    let controller = controller_name(config.controller.kind);
+    let recording = match &args.record {
+        Some(path) => Some(path.clone()),
+        None if config.recording.enabled => Some(config.recording.directory.join(format!(
+            "{}-{}-{controller}-{mode}.mcap",
+            utc_timestamp(),
+            scenario.name
+        ))),
+        None => None,
+    };
+    if let Some(dir) = recording.as_ref().and_then(|p| p.parent())
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the recording directory {}", dir.display()))?;
+    }
+    let options = LaunchOptions {
+        config: config.clone(),
+        cycles,
+        recording,
+        bin_dir: sibling_bin_dir().context("cannot locate the rsm-hil executable")?,
+        run_id: None,
+    };
+    if !args.json {
+        eprintln!(
+            "run: {mode}, controller {controller}, scenario {}, {} Hz, {cycles_planned} cycles",
+            scenario.name, config.run.rate_hz
+        );
+    }
+    let outcome = launch(&options)?;
+    let header = Header {
+        mode,
+        controller,
+        scenario: &scenario.name,
+        rate_hz: config.run.rate_hz,
+    };
+    if args.json {
+        println!("{}", summary_json(&header, &outcome));
+    } else {
+        print!("{}", summary_table(&header, &outcome));
+    }
+    if let Some(f) = &outcome.failure {
+        bail!(
+            "the {} process (pid {}) ended the run: {}{}",
+            f.process,
+            f.pid,
+            f.status,
+            outcome
+                .other_failures
+                .iter()
+                .map(|o| format!("; then {} {}", o.process, o.status))
+                .collect::<String>()
+        );
+    }
+    if outcome.summary.is_none() {
+        bail!("the recorder did not report a summary");
+    }
+    Ok(())
+}
+
+struct Header<'a> {
+    mode: &'static str,
+    controller: &'static str,
+    scenario: &'a str,
+    rate_hz: f64,
+}
+
+fn percentiles_json(p: &PercentilesUs) -> serde_json::Value {
+    serde_json::json!({"p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max})
+}
+
+fn summary_json(h: &Header, o: &RunOutcome) -> serde_json::Value {
+    let s = o.summary.clone().unwrap_or_default();
+    serde_json::json!({
+        "run_id": o.run_id.to_string(),
+        "mode": h.mode,
+        "controller": h.controller,
+        "scenario": h.scenario,
+        "rate_hz": h.rate_hz,
+        "cycles": s.cycles,
+        "deadline_misses": s.deadline_misses,
+        "fallback_periods": s.fallback_periods,
+        "overruns": o.plant.map(|p| p.overruns),
+        "safe_state": s.safe_state,
+        "safe_state_seq": s.safe_state_seq,
+        "turnaround_us": percentiles_json(&s.turnaround_us),
+        "transport_in_us": percentiles_json(&s.transport_in_us),
+        "ekf_us": percentiles_json(&s.ekf_us),
+        "feedback_us": percentiles_json(&s.feedback_us),
+        "transport_out_us": percentiles_json(&s.transport_out_us),
+        "turnaround_histogram_25us": s.turnaround_histogram_25us,
+        "rms_current_error_a": s.rms_current_error_a,
+        "lost_samples": s.lost_samples,
+        "unanswered_measurements": s.unanswered_measurements,
+        "recording": o.recording.as_ref().map(|p| p.display().to_string()),
+        "recording_bytes": o.recording_bytes,
+        "wall_s": o.wall_s,
+        "loop_s": o.plant.map(|p| p.loop_s),
+        "stop_ms": o.stop_ms,
+        "failure": o.failure.as_ref().map(|f| format!("{} (pid {}): {}", f.process, f.pid, f.status)),
+        "interrupted": o.interrupted,
+    })
+}
+
+fn summary_table(h: &Header, o: &RunOutcome) -> String {
+    use std::fmt::Write as _;
+    let mut t = String::new();
+    let s = o.summary.clone().unwrap_or_default();
+    let loop_s = o.plant.map_or(o.wall_s, |p| p.loop_s);
+    // Writing to a String cannot fail.
+    let _ = writeln!(
+        t,
+        "run {}: {}, controller {}, scenario {}, {} Hz{}",
+        o.run_id,
+        h.mode,
+        h.controller,
+        h.scenario,
+        h.rate_hz,
+        if o.interrupted { " (interrupted)" } else { "" }
+    );
+    let per_100k = if s.cycles == 0 {
+        0.0
+    } else {
+        s.deadline_misses as f64 * 1e5 / s.cycles as f64
+    };
+    let _ = writeln!(
+        t,
+        "cycles {} in {:.3} s ({:.2}x real time); deadline misses {} ({per_100k:.1} per 100k), \
+         fallback periods {}, plant overruns {}{}",
+        s.cycles,
+        loop_s,
+        if loop_s > 0.0 {
+            s.cycles as f64 / h.rate_hz / loop_s
+        } else {
+            0.0
+        },
+        s.deadline_misses,
+        s.fallback_periods,
+        o.plant
+            .map_or_else(|| "-".to_owned(), |p| p.overruns.to_string()),
+        match s.safe_state_seq {
+            Some(seq) => format!("; SAFE STATE after cycle {seq}"),
+            None => String::new(),
+        }
+    );
+    let _ = writeln!(
+        t,
+        "{:<16} {:>9} {:>9} {:>9} {:>9}",
+        "us", "p50", "p99", "p99.9", "max"
+    );
+    for (name, p) in [
+        ("turnaround", &s.turnaround_us),
+        ("  transport in", &s.transport_in_us),
+        ("  EKF", &s.ekf_us),
+        ("  feedback", &s.feedback_us),
+        ("  transport out", &s.transport_out_us),
+    ] {
+        let _ = writeln!(
+            t,
+            "{name:<16} {:>9.2} {:>9.2} {:>9.2} {:>9.2}",
+            p.p50, p.p99, p.p999, p.max
+        );
+    }
+    let _ = writeln!(
+        t,
+        "turnaround histogram (25 us bins, last >= 500 us): {:?}",
+        s.turnaround_histogram_25us
+    );
+    let _ = writeln!(
+        t,
+        "tracking: rms |i_ref - i| {:.4} A; measurements the controller skipped {}; \
+         samples lost by the recorder {}",
+        s.rms_current_error_a, s.unanswered_measurements, s.lost_samples
+    );
+    match (&o.recording, o.recording_bytes) {
+        (Some(path), Some(bytes)) => {
+            let _ = writeln!(
+                t,
+                "recording: {} ({:.1} kB)",
+                path.display(),
+                bytes as f64 / 1e3
+            );
+        }
+        (Some(path), None) => {
+            let _ = writeln!(t, "recording: {} (missing)", path.display());
+        }
+        (None, _) => {
+            let _ = writeln!(t, "recording: none");
+        }
+    }
+    t
+}

@@ -1,0 +1,436 @@
+//! The `plant` process: the plant emulator as the run's clock (architecture §1-2).
+//!
+//! Cycle k: publish setpoint k, the truth at t_k and measurement k; simulate period k with
+//! the actuation chosen at its start; wait for actuation k (realtime: until period k+1 is
+//! due, lockstep: until it arrives); at the start of period k+1 the deadline monitor
+//! ([`DeadlineMonitor`]) closes cycle k, publishes its [`CycleTiming`] and says what to
+//! apply over period k+1 (eq. 11). The loop allocates nothing and never blocks on a
+//! subscriber.
+//!
+//! - **realtime**: absolute periodic wake-ups at `run.rate_hz` on CLOCK_MONOTONIC
+//!   ([`PeriodicClock`]); measurements carry the CLOCK_MONOTONIC publication instant. A
+//!   wake-up so late that deadlines passed skips them (the simulated plant advances one
+//!   period per served deadline) and counts them as overruns. After publishing measurement
+//!   k the plant first waits for actuation k (with the plant's wait strategy) until the
+//!   pre-step window ends, [`step_reserve_ns`] before the next deadline, so that an
+//!   actuation arriving in time is timestamped on arrival, not after the plant's own step;
+//!   then it simulates period k (with actuation k-1: receiving actuation k earlier does
+//!   not change what is applied when, eq. 11) and, if actuation k has not come yet, waits
+//!   for it until the next deadline. The reserve is twice a decaying peak of the measured
+//!   plant step time plus [`STEP_RESERVE_MARGIN_NS`]: the step (about 7 us average VSI,
+//!   more with the switching model) then still ends before the deadline, and a host stall
+//!   during one step shrinks the window only for the next few dozen periods.
+//! - **lockstep**: measurements carry the simulated time, nothing is over budget, and the
+//!   plant calls the emulator exactly as [`crate::simulation::Simulation::step`] does, so
+//!   the actuation and truth streams are bit-identical to `simulate`.
+
+use core::time::Duration;
+
+use rsm_config::RunMode;
+use rsm_ipc::names::EventDirection;
+use rsm_ipc::wait::WaitError;
+use rsm_ipc::{
+    Actuation, CycleTiming, IpcNode, Measurement, PeriodicClock, PlantTruth, Publisher,
+    ServiceNames, Setpoint, WaitStrategy, Waiter, monotonic_now_ns,
+};
+use rsm_plant::{Plant, PlantError};
+use serde::{Deserialize, Serialize};
+
+use crate::hil::liveness::{ProcessWatch, WatchError};
+use crate::hil::monitor::{Apply, DeadlineMonitor, Received, SafeStateCause};
+use crate::hil::setup::{IpcError, ProcessSetup, Role, SetupError, report_warnings};
+use crate::simulation::{cycle_count, setpoint_at, zero_actuation};
+
+/// How long the plant waits for the controller and the recorder to connect.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
+/// In lockstep, how long the plant waits for an actuation before it treats the controller
+/// as gone.
+pub const LOCKSTEP_ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
+/// Slice of a blocking lockstep wait between liveness and signal checks.
+const LOCKSTEP_SLICE_NS: u64 = 1_000_000;
+/// Fixed part of the time kept free before a realtime deadline for simulating the period
+/// (wake-up latency of the event wait and the publications after the step).
+pub const STEP_RESERVE_MARGIN_NS: u64 = 20_000;
+/// Simulated time the plant runs in the safe state before it stops: the load machine's
+/// torque falls below 1 % of the paper's 58 N*m within 10 ms (rsm-plant
+/// `tests/safe_state.rs`).
+pub const SAFE_STATE_DURATION_S: f64 = 0.01;
+
+/// Options of the plant process beyond the configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantOptions {
+    /// Cycles to run (default: the scenario's duration).
+    pub cycles: Option<u64>,
+    /// Subscribers of the measurement stream to wait for before the first sample
+    /// (controller and recorder: 2).
+    pub expect_subscribers: usize,
+    /// The controller's pid: when it has exited, the plant goes to the safe state at the
+    /// first missing actuation instead of waiting for `max_consecutive_misses`.
+    pub controller_pid: Option<i32>,
+}
+
+/// What the plant reports at the end of a run (one JSON line on stdout).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct PlantReport {
+    /// Cycles run (measurements published).
+    pub cycles: u64,
+    /// Cycles flagged `DEADLINE_MISSED`.
+    pub deadline_misses: u64,
+    /// Periods run on the fallback voltage.
+    pub fallback_periods: u64,
+    /// Realtime deadlines skipped because a wake-up came too late.
+    pub overruns: u64,
+    /// Whether SIGINT or SIGTERM stopped the run early.
+    pub interrupted: bool,
+    /// Wall-clock time from the first sample to the end of the loop in s.
+    pub loop_s: f64,
+}
+
+/// Failure of the plant process.
+#[derive(Debug, thiserror::Error)]
+pub enum PlantProcessError {
+    /// The process could not be set up.
+    #[error(transparent)]
+    Setup(#[from] SetupError),
+    /// The emulator could not be built.
+    #[error("cannot build the plant emulator: {0}")]
+    Plant(#[from] PlantError),
+    /// An iceoryx2 operation failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The controller's pid cannot be watched.
+    #[error("--controller-pid: {0}")]
+    Watch(#[from] WatchError),
+    /// The rate gives a zero period.
+    #[error("run.rate_hz gives a period of 0 ns")]
+    ZeroPeriod,
+    /// The controller or the recorder did not connect in time.
+    #[error(
+        "the controller and recorder did not connect within {timeout_s} s \
+         (actuation publishers {publishers}, measurement subscribers {subscribers} of {expected})"
+    )]
+    ConnectTimeout {
+        /// The timeout in s.
+        timeout_s: u64,
+        /// Actuation publishers seen.
+        publishers: usize,
+        /// Measurement subscribers seen.
+        subscribers: usize,
+        /// Measurement subscribers expected.
+        expected: usize,
+    },
+    /// The plant went to the safe state and stopped the run.
+    #[error(
+        "safe state (zero voltage vector, load machine torque off) after cycle {seq}: {}; \
+         load torque {torque_load_nm:.2} N*m after {periods} periods in the safe state; \
+         the run is stopped", match cause {
+            SafeStateCause::ConsecutiveMisses(n) => format!("{n} consecutive deadline misses"),
+            SafeStateCause::ControllerGone => "the controller is gone (exited or not answering)".to_owned(),
+        }
+    )]
+    SafeState {
+        /// The cycle whose missing actuation triggered it.
+        seq: u64,
+        /// Why.
+        cause: SafeStateCause,
+        /// Periods simulated in the safe state before the stop.
+        periods: u64,
+        /// The load machine's torque at the stop in N*m.
+        torque_load_nm: f64,
+    },
+}
+
+/// The plant's publishers.
+struct Outputs {
+    setpoints: Publisher<Setpoint>,
+    measurements: Publisher<Measurement>,
+    truths: Publisher<PlantTruth>,
+    timings: Publisher<CycleTiming>,
+    notifier: rsm_ipc::Notifier,
+}
+
+/// Runs the plant process of `setup`; `on_ready` is called once the ports exist.
+pub fn run_plant(
+    setup: &ProcessSetup,
+    options: &PlantOptions,
+    on_ready: impl FnOnce(),
+) -> Result<PlantReport, PlantProcessError> {
+    let run = &setup.config.run;
+    let mut plant = Plant::new(
+        &setup.config,
+        &setup.machine,
+        setup.scenario.speed_ref_rad_s,
+    )?;
+    let period_ns = setup.period_ns();
+    if period_ns == 0 {
+        return Err(PlantProcessError::ZeroPeriod);
+    }
+    let cycles = options
+        .cycles
+        .unwrap_or(cycle_count(&setup.scenario, plant.period_s()) as u64);
+    let node = IpcNode::new(Role::Plant.name(), ServiceNames::new(setup.run_id.clone()))
+        .map_err(IpcError::from)?;
+    let out = Outputs {
+        setpoints: node.publisher().map_err(IpcError::from)?,
+        measurements: node.publisher().map_err(IpcError::from)?,
+        truths: node.publisher().map_err(IpcError::from)?,
+        timings: node.publisher().map_err(IpcError::from)?,
+        notifier: node
+            .notifier(EventDirection::PlantToController)
+            .map_err(IpcError::from)?,
+    };
+    // Realtime: the plant waits for actuations by spinning, or by the event of the event
+    // strategy. Lockstep: by the event, whatever the strategy: blocking frees the CPU for
+    // the other process (measured on 2 loaded vCPUs, paper-157: event 8.5x real time,
+    // spin 0.7-2.5x, spin for 20 us then event 4x).
+    let strategy = match (run.mode, setup.wait_strategy()) {
+        (RunMode::Lockstep, _) | (RunMode::Realtime, WaitStrategy::Event) => WaitStrategy::Event,
+        (RunMode::Realtime, WaitStrategy::Spin | WaitStrategy::SleepThenSpin { .. }) => {
+            WaitStrategy::Spin
+        }
+    };
+    let actuations = Waiter::<Actuation>::new(&node, strategy).map_err(IpcError::from)?;
+    let watch = options.controller_pid.map(ProcessWatch::new).transpose()?;
+    let warnings = setup.apply_realtime(Role::Plant)?;
+    report_warnings(Role::Plant, &warnings);
+    on_ready();
+    wait_connected(&node, &actuations, &out, options.expect_subscribers)?;
+
+    // Lockstep has no deadlines: nothing is over budget there.
+    let budget_ns = match run.mode {
+        RunMode::Realtime => (run.deadline_budget_s * 1e9).round() as u64,
+        RunMode::Lockstep => u64::MAX,
+    };
+    let mut monitor = DeadlineMonitor::new(budget_ns, run.miss_policy, run.max_consecutive_misses);
+    let mut clock = match run.mode {
+        RunMode::Realtime => {
+            Some(PeriodicClock::new(period_ns).map_err(|_| PlantProcessError::ZeroPeriod)?)
+        }
+        RunMode::Lockstep => None,
+    };
+    let period_s = plant.period_s();
+    let mut measurement = plant.sample();
+    let mut truth = plant.truth();
+    let mut applied = zero_actuation();
+    let mut received: Option<Received> = None;
+    let mut t_sample_ns = 0;
+    let mut step_peak_ns = 0;
+    let mut report = PlantReport::default();
+    let loop_start_ns = monotonic_now_ns();
+    for k in 0..=cycles {
+        if let Some(clock) = clock.as_mut() {
+            clock.wait();
+        }
+        if k > 0 {
+            let seq = k - 1;
+            let mut gone = false;
+            match clock {
+                Some(_) => {
+                    if received.is_none() {
+                        gone = watch.as_ref().is_some_and(ProcessWatch::has_exited);
+                    }
+                }
+                None => match wait_lockstep(&node, &actuations, seq, watch.as_ref())? {
+                    LockstepWait::Received(r) => received = Some(r),
+                    LockstepWait::Gone => gone = true,
+                    LockstepWait::Interrupted => {
+                        report.interrupted = true;
+                        break;
+                    }
+                },
+            }
+            let (timing, apply) = monitor.close_cycle(seq, t_sample_ns, received.take(), gone);
+            out.timings.publish(&timing).map_err(IpcError::from)?;
+            match apply {
+                Apply::Fresh(a) => applied = a,
+                Apply::Hold => {}
+                Apply::Zero => applied = zero_actuation(),
+                Apply::SafeState => {
+                    let (periods, after) =
+                        enter_safe_state(&mut plant, &out, truth, &setup.scenario, clock.as_mut())?;
+                    return Err(PlantProcessError::SafeState {
+                        seq,
+                        cause: monitor
+                            .safe_state()
+                            .unwrap_or(SafeStateCause::ControllerGone),
+                        periods,
+                        torque_load_nm: after.torque_load_nm,
+                    });
+                }
+            }
+        }
+        if k == cycles {
+            break;
+        }
+        if node.termination_requested() {
+            report.interrupted = true;
+            break;
+        }
+        let setpoint = setpoint_at(&setup.scenario, k, period_s);
+        t_sample_ns = monotonic_now_ns();
+        if clock.is_some() {
+            measurement.t_sample_ns = t_sample_ns;
+        }
+        out.setpoints.publish(&setpoint).map_err(IpcError::from)?;
+        out.truths.publish(&truth).map_err(IpcError::from)?;
+        out.measurements
+            .publish(&measurement)
+            .map_err(IpcError::from)?;
+        if out.notifier.listener_count() > 0 {
+            out.notifier.notify().map_err(IpcError::from)?;
+        }
+        report.cycles = k + 1;
+        if let Some(clock) = &clock {
+            let window_end = clock
+                .next_deadline_ns()
+                .saturating_sub(step_reserve_ns(step_peak_ns));
+            received = wait_until(&node, &actuations, k, window_end)?;
+        }
+        let step_start_ns = monotonic_now_ns();
+        (measurement, truth) = plant.step(&applied, setpoint.speed_ref_rad_s);
+        step_peak_ns = decayed_peak_ns(
+            step_peak_ns,
+            monotonic_now_ns().saturating_sub(step_start_ns),
+        );
+        if let Some(clock) = &clock
+            && received.is_none()
+        {
+            received = wait_until(&node, &actuations, k, clock.next_deadline_ns())?;
+        }
+    }
+    report.deadline_misses = monitor.deadline_misses();
+    report.fallback_periods = monitor.fallback_periods();
+    report.overruns = clock.as_ref().map_or(0, PeriodicClock::overruns);
+    report.loop_s = monotonic_now_ns().saturating_sub(loop_start_ns) as f64 * 1e-9;
+    Ok(report)
+}
+
+/// Time kept free before a realtime deadline for simulating the period: twice the decayed
+/// peak step time plus [`STEP_RESERVE_MARGIN_NS`].
+fn step_reserve_ns(step_peak_ns: u64) -> u64 {
+    step_peak_ns
+        .saturating_mul(2)
+        .saturating_add(STEP_RESERVE_MARGIN_NS)
+}
+
+/// A peak that follows a longer step at once and otherwise decays by 1/64 per period (a
+/// host stall during one step is forgotten within a few hundred periods).
+fn decayed_peak_ns(peak_ns: u64, step_ns: u64) -> u64 {
+    step_ns.max(peak_ns - peak_ns / 64)
+}
+
+/// Waits until the controller publishes actuations, `expected` processes subscribe to the
+/// measurements and, with a recorder (`expected >= 2`), the telemetry streams have a
+/// subscriber.
+fn wait_connected(
+    node: &IpcNode,
+    actuations: &Waiter<Actuation>,
+    out: &Outputs,
+    expected: usize,
+) -> Result<(), PlantProcessError> {
+    let start = std::time::Instant::now();
+    loop {
+        let publishers = actuations.subscriber().publisher_count();
+        let subscribers = out.measurements.subscriber_count();
+        let telemetry = expected < 2
+            || (out.truths.subscriber_count() >= 1 && out.timings.subscriber_count() >= 1);
+        if publishers >= 1 && subscribers >= expected && telemetry {
+            return Ok(());
+        }
+        if start.elapsed() > CONNECT_TIMEOUT || node.termination_requested() {
+            return Err(PlantProcessError::ConnectTimeout {
+                timeout_s: CONNECT_TIMEOUT.as_secs(),
+                publishers,
+                subscribers,
+                expected,
+            });
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+/// Waits for actuation `seq` until `deadline_ns`; older actuations (late answers) are
+/// dropped.
+fn wait_until(
+    node: &IpcNode,
+    actuations: &Waiter<Actuation>,
+    seq: u64,
+    deadline_ns: u64,
+) -> Result<Option<Received>, IpcError> {
+    loop {
+        let waited = match actuations.wait(monotonic_now_ns(), deadline_ns) {
+            // A blocking event wait is interrupted by SIGINT/SIGTERM: the loop stops.
+            Err(WaitError::Listen(_)) if node.termination_requested() => return Ok(None),
+            waited => waited?,
+        };
+        match waited {
+            Some(latest) if latest.sample.seq == seq => {
+                return Ok(Some(Received {
+                    actuation: latest.sample,
+                    t_act_rx_ns: monotonic_now_ns(),
+                }));
+            }
+            Some(_) => {}
+            None => return Ok(None),
+        }
+    }
+}
+
+/// Outcome of a lockstep wait.
+enum LockstepWait {
+    Received(Received),
+    Gone,
+    Interrupted,
+}
+
+/// Waits for actuation `seq` as long as the controller lives and answers within
+/// [`LOCKSTEP_ANSWER_TIMEOUT`].
+fn wait_lockstep(
+    node: &IpcNode,
+    actuations: &Waiter<Actuation>,
+    seq: u64,
+    watch: Option<&ProcessWatch>,
+) -> Result<LockstepWait, IpcError> {
+    let start_ns = monotonic_now_ns();
+    let timeout_ns = LOCKSTEP_ANSWER_TIMEOUT.as_nanos() as u64;
+    loop {
+        let slice_end = monotonic_now_ns().saturating_add(LOCKSTEP_SLICE_NS);
+        if let Some(r) = wait_until(node, actuations, seq, slice_end)? {
+            return Ok(LockstepWait::Received(r));
+        }
+        // A dead controller first: a stop signal may follow its death.
+        if watch.is_some_and(ProcessWatch::has_exited)
+            || monotonic_now_ns().saturating_sub(start_ns) > timeout_ns
+        {
+            return Ok(LockstepWait::Gone);
+        }
+        if node.termination_requested() {
+            return Ok(LockstepWait::Interrupted);
+        }
+    }
+}
+
+/// The safe state: the load machine's torque off ([`Plant::set_load_machine_enabled`]) and
+/// the zero voltage vector on the RSM for [`SAFE_STATE_DURATION_S`] (at least one period;
+/// realtime: paced by `clock`), publishing the truth at its start and after every period so
+/// the recording shows the torque falling. Returns the periods run and the last truth.
+fn enter_safe_state(
+    plant: &mut Plant,
+    out: &Outputs,
+    truth: PlantTruth,
+    scenario: &rsm_config::Scenario,
+    mut clock: Option<&mut PeriodicClock>,
+) -> Result<(u64, PlantTruth), IpcError> {
+    plant.set_load_machine_enabled(false);
+    out.truths.publish(&truth)?;
+    let periods = ((SAFE_STATE_DURATION_S / plant.period_s()).ceil() as u64).max(1);
+    let mut after = truth;
+    for _ in 0..periods {
+        (_, after) = plant.step(&zero_actuation(), scenario.speed_ref_rad_s);
+        out.truths.publish(&after)?;
+        if let Some(clock) = clock.as_deref_mut() {
+            clock.wait();
+        }
+    }
+    Ok((periods, after))
+}

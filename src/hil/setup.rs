@@ -1,0 +1,187 @@
+//! What every process of the set needs: its common arguments, the run's configuration,
+//! machine data and scenario, the wait strategy and the real-time options of its role.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use rsm_config::{Config, ConfigError, Scenario};
+use rsm_ipc::realtime::{RealtimeError, RealtimeOptions, RealtimeWarning};
+use rsm_ipc::{RunId, WaitStrategy};
+use rsm_machine::fem::{MachineData, MachineDataError};
+
+/// Arguments every process takes.
+#[derive(Debug, Clone, Args)]
+pub struct ProcessArgs {
+    /// Run configuration (the launcher passes the resolved configuration of the run).
+    #[arg(long, value_name = "FILE", default_value = "config/default.toml")]
+    pub config: PathBuf,
+    /// Run id: part of every service name, so parallel runs never share a service. The
+    /// processes of one run must get the same id.
+    #[arg(long, value_name = "ID")]
+    pub run_id: String,
+}
+
+/// Failure to set a process up.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// The configuration or the scenario is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The machine data file could not be loaded.
+    #[error("{config}: machine.data_file: {source}")]
+    Machine {
+        /// The configuration file.
+        config: PathBuf,
+        /// The reason.
+        #[source]
+        source: MachineDataError,
+    },
+    /// The run id is invalid.
+    #[error("--run-id: {0}")]
+    RunId(#[from] rsm_ipc::names::RunIdError),
+    /// A real-time option is invalid.
+    #[error("{config}: run.realtime: {source}")]
+    Realtime {
+        /// The configuration file.
+        config: PathBuf,
+        /// The reason.
+        #[source]
+        source: RealtimeError,
+    },
+}
+
+/// The configuration, machine data, scenario and run id of a process.
+#[derive(Debug, Clone)]
+pub struct ProcessSetup {
+    /// The run configuration.
+    pub config: Config,
+    /// The machine data of `machine.data_file`.
+    pub machine: MachineData,
+    /// The scenario `run.scenario`.
+    pub scenario: Scenario,
+    /// The run id.
+    pub run_id: RunId,
+}
+
+impl ProcessSetup {
+    /// Loads everything `args` name.
+    pub fn load(args: &ProcessArgs) -> Result<Self, SetupError> {
+        let run_id = RunId::new(&args.run_id)?;
+        let config = Config::load(&args.config)?;
+        let machine =
+            MachineData::load(&config.machine.data_file).map_err(|source| SetupError::Machine {
+                config: args.config.clone(),
+                source,
+            })?;
+        let scenario = config.load_scenario()?;
+        Ok(Self {
+            config,
+            machine,
+            scenario,
+            run_id,
+        })
+    }
+
+    /// The control period in ns.
+    pub fn period_ns(&self) -> u64 {
+        (self.config.run.period_s() * 1e9).round() as u64
+    }
+
+    /// The wait strategy of `[run.controller_wait]`.
+    pub fn wait_strategy(&self) -> WaitStrategy {
+        let wait = &self.config.run.controller_wait;
+        match wait.strategy {
+            rsm_config::WaitStrategy::Spin => WaitStrategy::Spin,
+            rsm_config::WaitStrategy::Event => WaitStrategy::Event,
+            rsm_config::WaitStrategy::SleepSpin => WaitStrategy::SleepThenSpin {
+                margin_ns: (wait.spin_margin_s * 1e9).round() as u64,
+            },
+        }
+    }
+
+    /// Applies the `[run.realtime]` options of `role` to the calling thread and returns
+    /// the warnings of the settings the system refused. The recorder never gets SCHED_FIFO
+    /// or locked memory; plant and controller get a timer slack of 1 ns. Of a CPU list, the
+    /// first CPU is used.
+    pub fn apply_realtime(&self, role: Role) -> Result<Vec<RealtimeWarning>, SetupError> {
+        let rt = &self.config.run.realtime;
+        let cpus = match role {
+            Role::Plant => &rt.plant_cpus,
+            Role::Controller => &rt.controller_cpus,
+            Role::Recorder => &rt.recorder_cpus,
+        };
+        let real_time = role != Role::Recorder;
+        let options = RealtimeOptions {
+            fifo_priority: (real_time && rt.sched_fifo_priority > 0)
+                .then(|| i32::try_from(rt.sched_fifo_priority).unwrap_or(i32::MAX)),
+            lock_memory: real_time && rt.mlockall,
+            cpu: cpus.first().copied(),
+            timer_slack_ns: real_time.then_some(1),
+        };
+        rsm_ipc::realtime::apply(&options).map_err(|source| SetupError::Realtime {
+            config: self.config.file().to_path_buf(),
+            source,
+        })
+    }
+}
+
+/// The role of a process in the set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// The plant emulator, the run's clock.
+    Plant,
+    /// The current controller.
+    Controller,
+    /// The recorder and deadline-monitor summary.
+    Recorder,
+}
+
+impl Role {
+    /// The process (binary and iceoryx2 node) name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Role::Plant => "plant",
+            Role::Controller => "controller",
+            Role::Recorder => "recorder",
+        }
+    }
+}
+
+/// Prints each warning on stderr, prefixed with the process name.
+pub fn report_warnings(role: Role, warnings: &[RealtimeWarning]) {
+    for w in warnings {
+        eprintln!("{}: warning: {w}", role.name());
+    }
+}
+
+/// An iceoryx2 operation of a process failed.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// The node could not be created.
+    #[error(transparent)]
+    Node(#[from] rsm_ipc::services::NodeCreateError),
+    /// A publisher could not be created.
+    #[error(transparent)]
+    Publisher(#[from] rsm_ipc::services::PublisherCreateError),
+    /// A subscriber could not be created.
+    #[error(transparent)]
+    Subscriber(#[from] rsm_ipc::services::SubscriberCreateError),
+    /// A waiting subscriber could not be created.
+    #[error(transparent)]
+    Waiter(#[from] rsm_ipc::wait::WaiterCreateError),
+    /// An event port could not be created.
+    #[error(transparent)]
+    EventPort(#[from] rsm_ipc::services::EventPortCreateError),
+    /// Publishing failed.
+    #[error(transparent)]
+    Publish(#[from] rsm_ipc::services::PublishError),
+    /// Receiving failed.
+    #[error(transparent)]
+    Receive(#[from] rsm_ipc::services::ReceiveError),
+    /// Waiting failed.
+    #[error(transparent)]
+    Wait(#[from] rsm_ipc::wait::WaitError),
+    /// Notifying failed.
+    #[error(transparent)]
+    Notify(#[from] rsm_ipc::services::NotifyError),
+}

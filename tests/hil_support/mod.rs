@@ -1,0 +1,132 @@
+//! Shared helpers of the `hil_*` tests: running `rsm-hil run` and the process binaries,
+//! finding the child processes, short scenarios, unique scratch directories.
+
+#![allow(dead_code)] // Each test binary uses a part.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+/// The repository's `config/default.toml`.
+pub fn default_config() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("config/default.toml")
+}
+
+/// A fresh scratch directory for test `name` (unique per process and test).
+pub fn scratch_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rsm-hil-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("scratch directory");
+    dir
+}
+
+/// Writes a scenario file: `steps` (N m) of `segment_s` each at 157 rad/s.
+pub fn write_scenario(dir: &Path, name: &str, segment_s: f64, steps: &[f64]) -> PathBuf {
+    let path = dir.join(format!("{name}.toml"));
+    let text = format!(
+        "description = \"test scenario\"\nspeed_ref_rad_s = 157.0\nsegment_duration_s = {segment_s:?}\n\
+         torque_steps_nm = {steps:?}\n"
+    );
+    std::fs::write(&path, text).expect("scenario file");
+    path
+}
+
+/// `rsm-hil run` with `args` (the default configuration unless `args` name one).
+pub fn run_command(args: &[&str]) -> Command {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_rsm-hil"));
+    command
+        .arg("run")
+        .arg("--config")
+        .arg(default_config())
+        .args(args);
+    command
+}
+
+/// Runs `rsm-hil run` to its end.
+pub fn run(args: &[&str]) -> Output {
+    run_command(args).output().expect("rsm-hil run")
+}
+
+/// The JSON summary on stdout of a `--json` run.
+pub fn summary(output: &Output) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let line = stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(line).unwrap_or_else(|e| {
+        panic!(
+            "no JSON summary ({e}); stdout:\n{stdout}\nstderr:\n{}",
+            String::from_utf8_lossy(&output.stderr)
+        )
+    })
+}
+
+/// Starts `rsm-hil run` with piped stdout and stderr.
+pub fn spawn_run(args: &[&str]) -> Child {
+    run_command(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn rsm-hil run")
+}
+
+/// The pid of the child of `parent` whose command name is `name`, once it exists.
+pub fn wait_for_child(parent: u32, name: &str, timeout: Duration) -> Option<i32> {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if let Some(pid) = child_named(parent, name) {
+            return Some(pid);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    None
+}
+
+fn child_named(parent: u32, name: &str) -> Option<i32> {
+    for entry in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        // pid (comm) state ppid ...
+        let Some(close) = stat.rfind(')') else {
+            continue;
+        };
+        let comm = stat
+            .get(stat.find('(').map_or(0, |i| i + 1)..close)
+            .unwrap_or_default();
+        let ppid = stat
+            .get(close + 2..)
+            .and_then(|rest| rest.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<u32>().ok());
+        if comm == name && ppid == Some(parent) {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+/// Whether process `pid` exists (a zombie counts).
+pub fn process_exists(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks for existence and permission.
+    unsafe { libc::kill(pid, 0) == 0 }
+}
+
+/// Sends `signal` to `pid`.
+pub fn send_signal(pid: i32, signal: i32) {
+    // SAFETY: plain system call.
+    let rc = unsafe { libc::kill(pid, signal) };
+    assert_eq!(rc, 0, "kill({pid}, {signal})");
+}
+
+/// Waits until `path` exists and is at least `bytes` long.
+pub fn wait_for_file(path: &Path, bytes: u64, timeout: Duration) -> bool {
+    let start = Instant::now();
+    while start.elapsed() < timeout {
+        if std::fs::metadata(path).is_ok_and(|m| m.len() >= bytes) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    false
+}
