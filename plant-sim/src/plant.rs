@@ -257,6 +257,26 @@ impl<M: FluxModel> Plant<M> {
         self.pmsm_command
     }
 
+    /// Switches the load machine's torque on (the default) or off, e.g. for a safe state
+    /// with the RSM on the zero voltage vector. Off means zero-current control of the load
+    /// machine's inverter: both current references 0 and the speed and current PI
+    /// integrators reset, so its current and torque decay with the current loop's time
+    /// constant `L / k_p` (0.5 ms with the authors' gains) after the usual period of delay
+    /// (see [`crate::pmsm`], "Torque off", for why not pulse blocking); the shaft then
+    /// coasts. Takes effect at the next sampling instant that starts a period: its command
+    /// is applied over the period after it (eq. 11, as every load-machine command), so
+    /// the torque starts to fall one period after the call. With
+    /// [`ShaftMode::SpeedSource`] there is no load machine and this does nothing. No
+    /// allocation.
+    pub fn set_load_machine_enabled(&mut self, enabled: bool) {
+        self.pmsm.set_torque_enabled(enabled);
+    }
+
+    /// Whether the load machine produces torque (see [`Plant::set_load_machine_enabled`]).
+    pub fn load_machine_enabled(&self) -> bool {
+        self.pmsm.torque_enabled()
+    }
+
     /// The measurement of the sensors now (consumes noise; call it once for `m_0`).
     pub fn sample(&mut self) -> Measurement {
         let out = self.model.outputs_peek(&dynamic(&self.x));

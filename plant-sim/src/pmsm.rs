@@ -24,6 +24,23 @@
 //!   the total voltage;
 //! * `dq -> αβ` with the angle `n_p θ_m + T_s ω̂_el`; the reference is applied over the next
 //!   period, as on the RSM side (eq. 11).
+//!
+//! # Torque off
+//!
+//! [`PmsmController::set_torque_enabled`]`(false)` switches the load machine's torque off
+//! (the HIL safe state): both current references are 0, the speed PI and the torque
+//! feed-forward are out of the loop, and every PI integrator is reset, so the current
+//! loop (with its back-EMF feed-forward) drives the current, hence the torque, to zero
+//! with its time constant `L / k_p` (0.5 ms with the authors' gains) after the one period
+//! of delay; with that delay the authors' loop overshoots (from 58 N*m at 157 rad/s: about
+//! 15 % once, below 5 % after 2.5 ms at 4 kHz), and while the RSM's short-circuit torque
+//! decelerates the shaft the filtered speed of the feed-forward lags, leaving about 2 N*m
+//! for some ms (below 1 % after 10 ms; `tests/safe_state.rs`). This is regulated zero current, not pulse blocking: blocked pulses would
+//! leave the freewheeling diodes, which this average inverter model does not have, to
+//! force the current to zero (at the scenarios' speeds the line-to-line back-EMF peak,
+//! `√3 n_p ω_m ψ_PM` ≈ 306 V at 157 rad/s, is below the DC link, so the diodes would end
+//! the current within about a period too, returning the machine's magnetic energy to the
+//! DC link). The shaft then coasts.
 
 use nalgebra::Vector2;
 use rsm_inverter::{alpha_beta_from_dq, project_onto_disk};
@@ -139,6 +156,17 @@ pub struct PmsmController {
     speed_pi: AntiWindupPi,
     current_pi_d: AntiWindupPi,
     current_pi_q: AntiWindupPi,
+    /// Whether the machine produces torque (false: zero-current control, see the module's
+    /// "Torque off").
+    torque_enabled: bool,
+}
+
+impl AntiWindupPi {
+    /// Back to the state at construction: integral 0, previous output unsaturated.
+    fn reset(&mut self) {
+        self.integral = 0.0;
+        self.previous_unsaturated = true;
+    }
 }
 
 impl PmsmController {
@@ -178,6 +206,7 @@ impl PmsmController {
                 params.current_ki_v_per_a_s,
                 sample_time_s,
             ),
+            torque_enabled: true,
         };
         let omega_el = machine.pole_pairs * omega_m_rad_s;
         controller.lpf_speed_ref.reset(omega_m_rad_s);
@@ -190,6 +219,24 @@ impl PmsmController {
     /// Whether the torque feed-forward is on (it then needs the torque reading).
     pub fn torque_feedforward(&self) -> bool {
         self.lpf_torque.is_some()
+    }
+
+    /// Switches the machine's torque on or off (see the module's "Torque off"); takes
+    /// effect at the next [`PmsmController::update`]. Switching off resets the speed and
+    /// current PI integrators, so switching on again starts the speed loop from rest (no
+    /// bumpless transfer). No allocation.
+    pub fn set_torque_enabled(&mut self, enabled: bool) {
+        if self.torque_enabled && !enabled {
+            self.speed_pi.reset();
+            self.current_pi_d.reset();
+            self.current_pi_q.reset();
+        }
+        self.torque_enabled = enabled;
+    }
+
+    /// Whether the machine produces torque (see [`PmsmController::set_torque_enabled`]).
+    pub fn torque_enabled(&self) -> bool {
+        self.torque_enabled
     }
 
     /// One control period at the sampling instant: exact current `i_dq_a` (rotor frame),
@@ -211,14 +258,19 @@ impl PmsmController {
         let speed_measured = self.lpf_speed.update(omega_el_pre / n_p);
         let omega_el_hat = self.lpf_omega_el.update(omega_el_pre);
 
-        // Speed PI (+ torque feed-forward) -> q-current reference.
+        // Speed PI (+ torque feed-forward) -> q-current reference (0 with the torque off).
         let i_q_feedforward = self.lpf_torque.as_mut().map_or(0.0, |lpf| {
             -lpf.update(rsm_torque_measured_nm) / self.machine.torque_constant_nm_per_a()
         });
-        let speed_error = speed_ref - speed_measured;
-        let i_q_unsat = self.speed_pi.output(speed_error) + i_q_feedforward;
-        let i_q_ref = i_q_unsat.clamp(-self.current_limit_a, self.current_limit_a);
-        self.speed_pi.advance(speed_error, i_q_ref != i_q_unsat);
+        let (i_q_ref, i_q_feedforward) = if self.torque_enabled {
+            let speed_error = speed_ref - speed_measured;
+            let i_q_unsat = self.speed_pi.output(speed_error) + i_q_feedforward;
+            let i_q_ref = i_q_unsat.clamp(-self.current_limit_a, self.current_limit_a);
+            self.speed_pi.advance(speed_error, i_q_ref != i_q_unsat);
+            (i_q_ref, i_q_feedforward)
+        } else {
+            (0.0, 0.0)
+        };
 
         // Current PI with feed-forward, disk limit on the total voltage.
         let i_ref = Vector2::new(0.0, i_q_ref);
