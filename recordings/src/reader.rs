@@ -244,13 +244,29 @@ fn parse(bytes: &[u8], path: &Path) -> Result<Recording, ReadError> {
             .with_validate_summary_section_crc(true)
             .with_record_length_limit(RECORD_LENGTH_LIMIT),
     );
-    let mut remaining = bytes;
+    let unfinished = unfinished_chunk(bytes);
+    // The zstd decoder decodes a block only once it also holds the next block's header, so the
+    // last complete block of an unfinished frame is read only if the frame is closed after it.
+    let fed: std::borrow::Cow<'_, [u8]> = match unfinished.as_ref().and_then(|u| u.frame_end) {
+        Some(end) => {
+            let mut fed = bytes[..end].to_vec();
+            fed.extend_from_slice(&ZSTD_EMPTY_LAST_BLOCK);
+            fed.into()
+        }
+        None => bytes.into(),
+    };
+    let mut remaining = &fed[..];
     while let Some(event) = reader.next_event() {
         match event {
             Ok(LinearReadEvent::ReadRequest(need)) => {
+                let offset = fed.len() - remaining.len();
                 let n = need.min(remaining.len());
                 let (now, later) = remaining.split_at(n);
-                reader.insert(n).copy_from_slice(now);
+                let buffer = reader.insert(n);
+                buffer.copy_from_slice(now);
+                if let Some(unfinished) = &unfinished {
+                    unfinished.patch(offset, buffer);
+                }
                 reader.notify_read(n);
                 remaining = later;
             }
@@ -260,13 +276,142 @@ fn parse(bytes: &[u8], path: &Path) -> Result<Recording, ReadError> {
                 parser.record(record)?;
             }
             Err(McapError::UnexpectedEof) if remaining.is_empty() => {
-                parser.recording.integrity.truncated = Some(McapError::UnexpectedEof.to_string());
+                let mut reason = McapError::UnexpectedEof.to_string();
+                if let Some(unfinished) = &unfinished {
+                    reason.push_str(&format!(
+                        "; the chunk at offset {} was never finished by its writer, its complete \
+                         records were read",
+                        unfinished.chunk_offset
+                    ));
+                }
+                parser.recording.integrity.truncated = Some(reason);
                 break;
             }
             Err(e) => return Err(parser.corrupt(e.to_string())),
         }
     }
     Ok(parser.finish())
+}
+
+/// A chunk the writer started but never finished: the file ends inside it, and its header
+/// still holds the writer's placeholders (record length, sizes and CRC all ones), which the
+/// writer overwrites only once the chunk is complete.
+struct UnfinishedChunk {
+    /// Offset of the chunk record (its opcode) in the file.
+    chunk_offset: usize,
+    /// Offset of the header's `compressed_size` field.
+    compressed_size_at: usize,
+    /// What the reader is shown instead: all of the record after the header, so the chunk
+    /// runs to (beyond) the end of the file like any chunk cut by a truncation.
+    compressed_size: [u8; 8],
+    /// For a zstd chunk: where its last complete block ends, if the file goes on past it.
+    frame_end: Option<usize>,
+}
+
+/// A raw zstd block of no bytes that ends its frame.
+const ZSTD_EMPTY_LAST_BLOCK: [u8; 3] = [0x01, 0x00, 0x00];
+
+/// The end of the last complete block of the (single, unfinished) zstd frame starting at
+/// `start`, if bytes of an incomplete block follow it or the file ends right after it.
+fn zstd_complete_blocks_end(bytes: &[u8], start: usize) -> Option<usize> {
+    const MAGIC_ZSTD: [u8; 4] = [0x28, 0xb5, 0x2f, 0xfd];
+    let frame = bytes.get(start..)?;
+    if frame.get(..4)? != MAGIC_ZSTD {
+        return None;
+    }
+    let descriptor = *frame.get(4)?;
+    let single_segment = descriptor & 0x20 != 0;
+    let dict_id_len = [0, 1, 2, 4][usize::from(descriptor & 0x03)];
+    let content_size_len = match descriptor >> 6 {
+        0 => usize::from(single_segment),
+        1 => 2,
+        2 => 4,
+        _ => 8,
+    };
+    let mut at = 5 + usize::from(!single_segment) + dict_id_len + content_size_len;
+    let mut complete = None;
+    loop {
+        let Some(header) = frame.get(at..at + 3) else {
+            return complete.map(|end| start + end);
+        };
+        let header = u32::from(header[0]) | u32::from(header[1]) << 8 | u32::from(header[2]) << 16;
+        if header & 1 != 0 {
+            return None; // the frame is finished
+        }
+        let size = match (header >> 1) & 0x03 {
+            1 => 1,
+            _ => (header >> 3) as usize,
+        };
+        let end = at + 3 + size;
+        if end > frame.len() {
+            return Some(start + at);
+        }
+        complete = Some(end);
+        at = end;
+    }
+}
+
+impl UnfinishedChunk {
+    /// Overwrites the part of the `compressed_size` field that falls into `buffer`, which holds
+    /// the file's bytes from `offset` on.
+    fn patch(&self, offset: usize, buffer: &mut [u8]) {
+        for (k, &byte) in self.compressed_size.iter().enumerate() {
+            let at = self.compressed_size_at + k;
+            if let Some(slot) = at.checked_sub(offset).and_then(|i| buffer.get_mut(i)) {
+                *slot = byte;
+            }
+        }
+    }
+}
+
+/// Finds a chunk that the file ends inside and whose header claims more compressed data than
+/// its record can hold: the placeholder header of a chunk whose writer was killed while
+/// writing it. The streaming reader rejects such a header ("Chunk ended in the middle of a
+/// record") before reading any of its records; showing it the record's remaining length as
+/// the compressed size instead lets it decompress the chunk until the file ends, as for any
+/// cut chunk. A chunk that ends inside the file is never touched, so a damaged complete chunk
+/// is still an error.
+fn unfinished_chunk(bytes: &[u8]) -> Option<UnfinishedChunk> {
+    const OPCODE_LEN: usize = 1 + 8;
+    // Start and end time, uncompressed size and CRC, compression string length.
+    const BEFORE_COMPRESSION: usize = 8 + 8 + 8 + 4 + 4;
+    let mut at = MAGIC.len();
+    loop {
+        let opcode = *bytes.get(at)?;
+        let len = u64::from_le_bytes(*bytes.get(at + 1..)?.first_chunk::<8>()?);
+        let body = at + OPCODE_LEN;
+        let end = usize::try_from(len).ok().and_then(|l| body.checked_add(l));
+        match end {
+            Some(end) if end <= bytes.len() => {
+                if opcode == mcap::records::op::FOOTER {
+                    return None;
+                }
+                at = end;
+            }
+            _ if opcode == mcap::records::op::CHUNK => {
+                let header = bytes.get(body..)?;
+                let compression_len =
+                    u32::from_le_bytes(*header.get(BEFORE_COMPRESSION - 4..)?.first_chunk::<4>()?);
+                let compressed_size_at =
+                    BEFORE_COMPRESSION.checked_add(compression_len as usize)?;
+                let compressed_size =
+                    u64::from_le_bytes(*header.get(compressed_size_at..)?.first_chunk::<8>()?);
+                let header_len = compressed_size_at as u64 + 8;
+                let available = len.checked_sub(header_len)?;
+                let data_start = body + compressed_size_at + 8;
+                let zstd = header.get(BEFORE_COMPRESSION..compressed_size_at) == Some(b"zstd");
+                return (compressed_size > available).then(|| UnfinishedChunk {
+                    chunk_offset: at,
+                    compressed_size_at: body + compressed_size_at,
+                    compressed_size: available.to_le_bytes(),
+                    frame_end: zstd
+                        .then(|| zstd_complete_blocks_end(bytes, data_start))
+                        .flatten(),
+                });
+            }
+            _ => return None,
+        }
+    }
 }
 
 impl Parser<'_> {

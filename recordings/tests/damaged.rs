@@ -264,3 +264,104 @@ fn unknown_types_versions_schemas_and_formats_are_errors() -> Result<(), Box<dyn
     ));
     Ok(())
 }
+
+/// A stream shared with the test, so it can look at the file while the writer still holds it.
+#[derive(Clone, Default)]
+struct SharedFile(std::rc::Rc<std::cell::RefCell<std::io::Cursor<Vec<u8>>>>);
+
+impl std::io::Write for SharedFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.borrow_mut().write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl std::io::Seek for SharedFile {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.0.borrow_mut().seek(pos)
+    }
+}
+
+/// The recorder killed while it writes a chunk: the file ends in a chunk whose header still
+/// holds the writer's placeholders (length, sizes and CRC all ones; the writer fills them in
+/// once the chunk is done). That file, and every cut of it inside the unfinished chunk,
+/// yields the complete chunks and the complete records of the unfinished one, and says it
+/// is truncated.
+#[test]
+fn a_chunk_the_writer_never_finished_yields_its_complete_records() -> Result<(), Box<dyn Error>> {
+    let file = SharedFile::default();
+    let mut writer = rsm_recordings::RecordingWriter::new(
+        file.clone(),
+        &common::info(),
+        &WriterOptions::default(),
+    )?;
+    // Past the first 1 MiB chunk, stop once the open chunk's compressed data reached the file
+    // (the encoder emits a block at a time), as the recorder's file looked when it was killed.
+    let mut killed = None;
+    for cycles in (100u64..40_000).step_by(100) {
+        common::write_cycles(&mut writer, cycles - 100..cycles)?;
+        let shared = file.0.borrow();
+        let bytes = shared.get_ref();
+        if let Some(start) = last_chunk(bytes)
+            && cycles > 10_000
+            && bytes[start + 1..start + 9] == [0xff; 8]
+            && bytes.len() > start + 4_000
+        {
+            killed = Some(bytes.clone());
+            break;
+        }
+    }
+    drop(writer);
+    let killed = killed.ok_or("the open chunk's data never reached the file")?;
+    let start = last_chunk(&killed).ok_or("no chunk")?;
+    let complete = read_recording_bytes(&killed[..start])?
+        .integrity
+        .messages_read;
+
+    let recording = read_recording_bytes(&killed)?;
+    let integrity = &recording.integrity;
+    assert!(!integrity.complete);
+    assert!(integrity.truncated.is_some());
+    assert_eq!(integrity.messages_lost, None);
+    assert_eq!(recording.config_toml.as_deref(), Some(common::CONFIG));
+    let read = assert_prefixes(&recording);
+    assert_eq!(read as u64, integrity.messages_read);
+    assert!(
+        integrity.messages_read > complete,
+        "records of the unfinished chunk recovered: {} read, {complete} in complete chunks",
+        integrity.messages_read
+    );
+
+    let mut previous = 0;
+    for cut in (start..=killed.len()).step_by(97) {
+        let recording = read_recording_bytes(&killed[..cut])
+            .map_err(|e| format!("cut {cut} of {}: {e}", killed.len()))?;
+        assert!(recording.integrity.truncated.is_some(), "cut {cut}");
+        let read = assert_prefixes(&recording);
+        assert!(read >= previous, "cut {cut}: {read} < {previous}");
+        previous = read;
+    }
+    Ok(())
+}
+
+/// Offset of the last chunk record among the file's top-level records.
+fn last_chunk(bytes: &[u8]) -> Option<usize> {
+    let mut at = 8;
+    let mut last = None;
+    while let Some(&opcode) = bytes.get(at) {
+        if opcode == mcap::records::op::CHUNK {
+            last = Some(at);
+        }
+        let len = bytes
+            .get(at + 1..)
+            .and_then(|b| b.first_chunk::<8>())
+            .map(|len| u64::from_le_bytes(*len));
+        match len.and_then(|len| (at + 9).checked_add(usize::try_from(len).ok()?)) {
+            Some(next) => at = next,
+            None => break,
+        }
+    }
+    last
+}

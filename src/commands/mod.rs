@@ -5,9 +5,9 @@ pub mod config;
 pub mod fit_flux;
 pub mod mtpa;
 pub mod plant;
-pub mod run;
 pub mod replay;
 pub mod report;
+pub mod run;
 pub mod simulate;
 pub mod speed_limit;
 
