@@ -11,19 +11,32 @@
 mod common;
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::cell::Cell;
 
 use rsm_config::StartMode;
 use rsm_plant::Plant;
 
 struct CountingAllocator;
 
-static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    /// Allocations of the current thread: the tests of this binary run in parallel, so a
+    /// global count would see the other test's set-up.
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count_allocation() {
+    // `try_with`: a thread being torn down has no counter left to bump.
+    let _ = ALLOCATIONS.try_with(|count| count.set(count.get() + 1));
+}
+
+fn allocations() -> u64 {
+    ALLOCATIONS.with(Cell::get)
+}
 
 // SAFETY: forwards to the system allocator, only counting calls.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count_allocation();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -32,7 +45,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count_allocation();
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -71,13 +84,13 @@ fn loaded_plant() -> (Plant, f64) {
 fn zero_vector_periods(plant: &mut Plant, load_machine: bool) -> ([f64; SAFE_PERIODS], u64) {
     let zero = common::zero_actuation();
     let mut torques = [0.0; SAFE_PERIODS];
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     plant.set_load_machine_enabled(load_machine);
     for torque in &mut torques {
         let (_, truth) = plant.step(&zero, SPEED_RAD_S);
         *torque = truth.torque_load_nm;
     }
-    (torques, ALLOCATIONS.load(Ordering::SeqCst) - before)
+    (torques, allocations() - before)
 }
 
 #[test]
