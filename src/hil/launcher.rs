@@ -7,7 +7,9 @@
 //! get SIGTERM (the recorder drains its buffers and finishes the file). When any process
 //! exits otherwise (a crash, `kill -9`), the launcher names it, gives the plant 40 ms to
 //! reach its safe state on its own (if the controller died), stops the plant and the
-//! controller (SIGTERM, SIGKILL after 50 ms) and then the recorder, and the run fails.
+//! controller (SIGTERM, SIGKILL after [`FAILURE_GRACE`]: nothing of theirs is worth
+//! waiting for once a peer has failed, and the rest must stop within 100 ms) and then the
+//! recorder, and the run fails.
 //! SIGINT or SIGTERM to the launcher stops the plant first, then the controller and the
 //! recorder: a clean stop with a complete recording. The children run in their own process
 //! group, so a Ctrl-C in the terminal reaches the launcher only and the stop keeps this
@@ -33,6 +35,9 @@ use crate::hil::setup::Role;
 pub const READY_TIMEOUT: Duration = Duration::from_secs(60);
 /// How long the plant and the controller get between SIGTERM and SIGKILL.
 pub const STOP_GRACE: Duration = Duration::from_millis(50);
+/// How long the plant and the controller get between SIGTERM and SIGKILL after another
+/// process failed (a process's orderly exit can take tens of ms on a loaded machine).
+pub const FAILURE_GRACE: Duration = Duration::from_millis(5);
 /// How long the recorder gets between SIGTERM and SIGKILL (it finishes the file).
 pub const RECORDER_GRACE: Duration = Duration::from_secs(10);
 /// How long the plant gets to reach its safe state on its own after the controller died.
@@ -457,8 +462,8 @@ impl ProcessSet {
                 if failure.process == Role::Controller.name() {
                     self.plant.await_exit(SAFE_STATE_GRACE)?;
                 }
-                self.plant.stop(STOP_GRACE)?;
-                self.controller.stop(STOP_GRACE)?;
+                self.plant.stop(FAILURE_GRACE)?;
+                self.controller.stop(FAILURE_GRACE)?;
                 let stop_ms = detected.elapsed().as_secs_f64() * 1e3;
                 self.recorder.stop(RECORDER_GRACE)?;
                 return Ok((Some(failure), false, Some(stop_ms)));
