@@ -22,7 +22,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use rsm_ipc::names::EventDirection;
-use rsm_ipc::realtime::{Setup, pin_to_cpu, set_fifo_priority, set_timer_slack_ns};
+use rsm_ipc::realtime::{Setup, pin_to_cpus, set_fifo_priority, set_timer_slack_ns};
 use rsm_ipc::services::SubscriberRole;
 use rsm_ipc::{
     Actuation, IpcNode, LatencyHistogram, Measurement, PeriodicClock, RunId, ServiceNames,
@@ -46,7 +46,7 @@ const PLANT_FIFO_PRIORITY: i32 = 80;
 fn tune(cpu: usize, tuning: Tuning) -> Result<(), Box<dyn Error>> {
     let mut setups = Vec::new();
     if tuning.pin {
-        setups.push(pin_to_cpu(cpu)?);
+        setups.push(pin_to_cpus(&[cpu])?);
     }
     if tuning.slack {
         setups.push(set_timer_slack_ns(1));

@@ -101,25 +101,51 @@ pub fn lock_memory() -> Setup {
     }
 }
 
-/// Pins the calling thread to CPU `cpu`.
-pub fn pin_to_cpu(cpu: usize) -> Result<Setup, RealtimeError> {
+/// Restricts the calling thread to the CPUs `cpus` (its affinity mask is exactly that set;
+/// the kernel schedules it on any of them). An empty list changes nothing.
+pub fn pin_to_cpus(cpus: &[usize]) -> Result<Setup, RealtimeError> {
     let max = libc::CPU_SETSIZE as usize;
-    if cpu >= max {
+    if let Some(&cpu) = cpus.iter().find(|&&cpu| cpu >= max) {
         return Err(RealtimeError::InvalidCpu { cpu, max });
+    }
+    if cpus.is_empty() {
+        return Ok(Setup::Applied);
     }
     // SAFETY: an all-zero cpu_set_t is the empty set; CPU_SET stays inside it (cpu < max).
     let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
-    unsafe { libc::CPU_SET(cpu, &mut set) };
+    for &cpu in cpus {
+        unsafe { libc::CPU_SET(cpu, &mut set) };
+    }
     // SAFETY: `set` is a valid cpu_set_t of the size passed; pid 0 is the calling thread.
     let rc = unsafe { libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) };
     Ok(if rc == 0 {
         Setup::Applied
     } else {
+        let list = cpus
+            .iter()
+            .map(usize::to_string)
+            .collect::<Vec<_>>()
+            .join(", ");
         degraded(
-            format!("affinity to CPU {cpu}"),
+            format!("affinity to CPUs [{list}]"),
             last_errno(),
             "the thread may run on any CPU",
         )
+    })
+}
+
+/// The CPUs the calling thread may run on (its affinity mask), or `None` if it cannot be
+/// read.
+pub fn allowed_cpus() -> Option<Vec<usize>> {
+    // SAFETY: an all-zero cpu_set_t is a valid (empty) set for the kernel to fill.
+    let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+    // SAFETY: `set` is a valid cpu_set_t of the size passed; pid 0 is the calling thread.
+    let rc = unsafe { libc::sched_getaffinity(0, size_of::<libc::cpu_set_t>(), &mut set) };
+    (rc == 0).then(|| {
+        (0..libc::CPU_SETSIZE as usize)
+            // SAFETY: every index is below CPU_SETSIZE.
+            .filter(|&cpu| unsafe { libc::CPU_ISSET(cpu, &set) })
+            .collect()
     })
 }
 
@@ -149,8 +175,8 @@ pub struct RealtimeOptions {
     pub fifo_priority: Option<i32>,
     /// Whether to lock the process's memory.
     pub lock_memory: bool,
-    /// CPU to pin the real-time thread to, if any.
-    pub cpu: Option<usize>,
+    /// CPUs the thread may run on; empty = no pinning.
+    pub cpus: Vec<usize>,
     /// Timer slack of the real-time thread in ns, if any (see [`set_timer_slack_ns`]).
     pub timer_slack_ns: Option<u64>,
 }
@@ -170,8 +196,8 @@ pub fn apply(options: &RealtimeOptions) -> Result<Vec<RealtimeWarning>, Realtime
             warnings.push(w);
         }
     };
-    if let Some(cpu) = options.cpu {
-        note(pin_to_cpu(cpu)?);
+    if !options.cpus.is_empty() {
+        note(pin_to_cpus(&options.cpus)?);
     }
     if let Some(slack_ns) = options.timer_slack_ns {
         note(set_timer_slack_ns(slack_ns));
@@ -200,20 +226,32 @@ mod tests {
             Err(RealtimeError::InvalidPriority { priority: 100 })
         );
         assert!(matches!(
-            pin_to_cpu(libc::CPU_SETSIZE as usize),
+            pin_to_cpus(&[0, libc::CPU_SETSIZE as usize]),
             Err(RealtimeError::InvalidCpu { .. })
         ));
     }
 
-    /// CPU 0 is in every allowed set here; pinning there is applied (or degrades with a
-    /// warning that names the setting), never an error.
+    /// Pinning to a set gives exactly that set (or degrades with a warning that names it,
+    /// never an error); on a thread of its own, so no other test's thread is pinned.
     #[test]
-    fn pinning_to_cpu_0_applies_or_warns() -> Result<(), RealtimeError> {
-        match pin_to_cpu(0)? {
-            Setup::Applied => {}
-            Setup::Degraded(w) => assert!(w.to_string().contains("affinity to CPU 0")),
-        }
-        Ok(())
+    fn pinning_to_a_cpu_set_gives_that_set() -> Result<(), RealtimeError> {
+        std::thread::spawn(|| -> Result<(), RealtimeError> {
+            let allowed = allowed_cpus().unwrap_or_default();
+            assert!(!allowed.is_empty());
+            assert_eq!(pin_to_cpus(&[])?, Setup::Applied);
+            assert_eq!(allowed_cpus().unwrap_or_default(), allowed);
+            for wanted in [allowed.clone(), allowed[..1].to_vec()] {
+                match pin_to_cpus(&wanted)? {
+                    Setup::Applied => assert_eq!(allowed_cpus().unwrap_or_default(), wanted),
+                    Setup::Degraded(w) => {
+                        assert!(w.to_string().contains("affinity to CPUs ["), "{w}")
+                    }
+                }
+            }
+            Ok(())
+        })
+        .join()
+        .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
     }
 
     /// The slack is a per-thread setting every thread may change.

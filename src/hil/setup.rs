@@ -101,8 +101,8 @@ impl ProcessSetup {
 
     /// Applies the `[run.realtime]` options of `role` to the calling thread and returns
     /// the warnings of the settings the system refused. The recorder never gets SCHED_FIFO
-    /// or locked memory; plant and controller get a timer slack of 1 ns. Of a CPU list, the
-    /// first CPU is used.
+    /// or locked memory; plant and controller get a timer slack of 1 ns. A CPU list is the
+    /// thread's affinity set.
     pub fn apply_realtime(&self, role: Role) -> Result<Vec<RealtimeWarning>, SetupError> {
         let rt = &self.config.run.realtime;
         let cpus = match role {
@@ -115,7 +115,7 @@ impl ProcessSetup {
             fifo_priority: (real_time && rt.sched_fifo_priority > 0)
                 .then(|| i32::try_from(rt.sched_fifo_priority).unwrap_or(i32::MAX)),
             lock_memory: real_time && rt.mlockall,
-            cpu: cpus.first().copied(),
+            cpus: cpus.clone(),
             timer_slack_ns: real_time.then_some(1),
         };
         rsm_ipc::realtime::apply(&options).map_err(|source| SetupError::Realtime {

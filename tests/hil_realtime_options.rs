@@ -1,0 +1,154 @@
+//! Issue 5 point 4: the `[run.realtime]` options reach the plant and controller processes:
+//! SCHED_FIFO with the configured priority, locked memory, and each process's CPU list as
+//! its affinity set (the whole list, not one CPU of it), read back from `/proc` while the
+//! run is going; the recorder keeps normal scheduling. Where the system refuses a setting
+//! (no CAP_SYS_NICE, a memlock limit), the process must say so on stderr instead.
+
+mod hil_support;
+
+use std::time::{Duration, Instant};
+
+use rsm_config::Config;
+use rsm_ipc::realtime::allowed_cpus;
+
+/// What `/proc` says about a process's main thread.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct Scheduling {
+    cpus: Vec<usize>,
+    /// 1 = SCHED_FIFO, 0 = SCHED_OTHER.
+    policy: u32,
+    rt_priority: u32,
+    locked_kb: u64,
+}
+
+/// Parses a kernel CPU list such as `0-2,5`.
+fn cpu_list(text: &str) -> Vec<usize> {
+    text.trim()
+        .split(',')
+        .filter(|part| !part.is_empty())
+        .flat_map(|part| {
+            let (first, last) = part.split_once('-').unwrap_or((part, part));
+            let first: usize = first.parse().expect("cpu number");
+            let last: usize = last.parse().expect("cpu number");
+            first..=last
+        })
+        .collect()
+}
+
+fn scheduling(pid: i32) -> Option<Scheduling> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let field = |name: &str| {
+        status
+            .lines()
+            .find_map(|line| line.strip_prefix(name))
+            .map(str::trim)
+    };
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after "(comm) ": state is field 3 of proc(5); rt_priority 40, policy 41.
+    let after_comm: Vec<&str> = stat.rsplit_once(") ")?.1.split_whitespace().collect();
+    Some(Scheduling {
+        cpus: cpu_list(field("Cpus_allowed_list:")?),
+        rt_priority: after_comm.get(40 - 3)?.parse().ok()?,
+        policy: after_comm.get(41 - 3)?.parse().ok()?,
+        locked_kb: field("VmLck:")?
+            .trim_end_matches("kB")
+            .trim()
+            .parse()
+            .ok()?,
+    })
+}
+
+/// Polls `pid` until `done` holds for its scheduling (the process applies its options
+/// after its set-up), or returns the last reading.
+fn settled(pid: i32, done: impl Fn(&Scheduling) -> bool) -> Option<Scheduling> {
+    let start = Instant::now();
+    let mut last = None;
+    while start.elapsed() < Duration::from_secs(20) {
+        last = scheduling(pid);
+        if last.as_ref().is_some_and(&done) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    last
+}
+
+#[test]
+fn fifo_locked_memory_and_cpu_sets_reach_the_processes() {
+    const PRIORITY: u32 = 10;
+    let allowed = allowed_cpus().expect("this thread's affinity");
+    let plant_cpus = allowed.clone();
+    let controller_cpus = vec![allowed[allowed.len() - 1]];
+    let dir = hil_support::scratch_dir("realtime-options");
+    let mut config = Config::load(hil_support::default_config()).expect("default config");
+    config.run.realtime.sched_fifo_priority = u64::from(PRIORITY);
+    config.run.realtime.mlockall = true;
+    config.run.realtime.plant_cpus = plant_cpus.clone();
+    config.run.realtime.controller_cpus = controller_cpus.clone();
+    let config_path = dir.join("config.toml");
+    std::fs::write(&config_path, config.to_toml_string().expect("toml")).expect("config file");
+    let record = dir.join("run.mcap");
+    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_rsm-hil"));
+    command
+        .args(["run", "--config"])
+        .arg(&config_path)
+        .args(["--duration", "4", "--json", "--record"])
+        .arg(&record)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let launcher = command.spawn().expect("rsm-hil run");
+    let wait = Duration::from_secs(60);
+    let plant = hil_support::wait_for_child(launcher.id(), "plant", wait).expect("plant");
+    let controller =
+        hil_support::wait_for_child(launcher.id(), "controller", wait).expect("controller");
+    let recorder = hil_support::wait_for_child(launcher.id(), "recorder", wait).expect("recorder");
+    let applied = |s: &Scheduling, cpus: &[usize]| {
+        s.cpus == cpus && s.policy == 1 && s.rt_priority == PRIORITY && s.locked_kb > 0
+    };
+    let plant_seen = settled(plant, |s| applied(s, &plant_cpus));
+    let controller_seen = settled(controller, |s| applied(s, &controller_cpus));
+    let recorder_seen = scheduling(recorder);
+    let output = launcher.wait_with_output().expect("launcher");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "the run: {stderr}");
+    eprintln!("plant {plant_seen:?}\ncontroller {controller_seen:?}\nrecorder {recorder_seen:?}");
+
+    for (name, seen, cpus) in [
+        ("plant", plant_seen, &plant_cpus),
+        ("controller", controller_seen, &controller_cpus),
+    ] {
+        let seen = seen.unwrap_or_else(|| panic!("no /proc reading of the {name}"));
+        let warned = |setting: &str| {
+            stderr
+                .lines()
+                .any(|l| l.starts_with(&format!("{name}: warning: {setting}")))
+        };
+        assert!(
+            seen.cpus == *cpus || warned("affinity to CPUs"),
+            "{name}: affinity {:?}, configured {cpus:?}; stderr: {stderr}",
+            seen.cpus
+        );
+        assert!(
+            (seen.policy == 1 && seen.rt_priority == PRIORITY) || warned("SCHED_FIFO"),
+            "{name}: policy {} priority {}; stderr: {stderr}",
+            seen.policy,
+            seen.rt_priority
+        );
+        assert!(
+            seen.locked_kb > 0 || warned("mlockall"),
+            "{name}: nothing locked; stderr: {stderr}"
+        );
+    }
+    // The recorder never gets SCHED_FIFO (it compresses; it must not starve the others).
+    if let Some(recorder) = recorder_seen {
+        assert_eq!(recorder.policy, 0, "recorder {recorder:?}");
+        assert_eq!(recorder.cpus, allowed, "recorder {recorder:?}");
+    }
+}
+
+#[test]
+fn cpu_lists_parse_as_the_kernel_writes_them() {
+    assert_eq!(cpu_list("0-1\n"), vec![0, 1]);
+    assert_eq!(cpu_list("1"), vec![1]);
+    assert_eq!(cpu_list("0,2-4,7"), vec![0, 2, 3, 4, 7]);
+}
