@@ -1,68 +1,15 @@
 //! No heap allocation in the real-time path: `feedback` and `prepare` of both controllers,
-//! the EKF update and the GL2 step, counted by a global allocator (per test binary).
+//! the EKF update and the GL2 step, counted per thread by the counting global allocator of
+//! `rsm-alloc-counter` (installed for this test binary).
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
-
+use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_config::{Config, ControllerKind};
 use rsm_controller::{CurrentController, build_controller};
 use rsm_ipc::{Measurement, Setpoint};
 use rsm_machine::fem::MachineData;
 
-/// Counts allocations made by threads that have switched counting on.
-struct CountingAllocator;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-}
-
-fn note_allocation() {
-    if COUNTING.with(Cell::get) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-    }
-}
-
-// SAFETY: every method forwards to the system allocator unchanged; the counter is a
-// relaxed atomic and the thread-local flag is a const-initialised `Cell` (no allocation).
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        // SAFETY: forwarded with the caller's layout.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: forwarded with the caller's pointer and layout.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        // SAFETY: forwarded with the caller's layout.
-        unsafe { System.alloc_zeroed(layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_allocation();
-        // SAFETY: forwarded with the caller's pointer, layout and size.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
-
-/// Allocations made by `f` on this thread.
-fn allocations_in(f: impl FnOnce()) -> usize {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
-    COUNTING.with(|c| c.set(true));
-    f();
-    COUNTING.with(|c| c.set(false));
-    ALLOCATIONS.load(Ordering::Relaxed) - before
-}
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 fn config_dir() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config")
@@ -90,7 +37,7 @@ fn feedback_and_prepare_do_not_allocate() {
         config.controller.kind = kind;
         config.controller.model.flux_fit_file = config_dir().join("greybox_fit.toml");
         let mut controller = build_controller(&config, &machine).expect("controller builds");
-        let count = allocations_in(|| {
+        let ((), allocations) = counted(true, || {
             for k in 0..2000 {
                 let setpoint = Setpoint {
                     seq: k,
@@ -102,15 +49,21 @@ fn feedback_and_prepare_do_not_allocate() {
                 controller.prepare();
             }
         });
-        assert_eq!(count, 0, "{kind:?}: {count} allocations in 2000 cycles");
+        assert_eq!(
+            allocations.count,
+            0,
+            "{kind:?}: {} allocations in 2000 cycles; first allocation at:\n{}",
+            allocations.count,
+            allocations.where_first()
+        );
     }
 }
 
 /// The counter does see allocations (so the test above can fail).
 #[test]
 fn counter_sees_an_allocation() {
-    let count = allocations_in(|| {
+    let ((), allocations) = counted(false, || {
         std::hint::black_box(Vec::<u8>::with_capacity(16));
     });
-    assert!(count >= 1);
+    assert!(allocations.count >= 1);
 }

@@ -1,39 +1,16 @@
-//! RTI feedback and preparation do not allocate (counting global allocator), for
-//! N = 2, 10, 20 over a closed-loop transient with active constraints.
+//! RTI feedback and preparation do not allocate (the counting global allocator of
+//! `rsm-alloc-counter`, counting the measuring thread only), for N = 2, 10, 20 over a
+//! closed-loop transient with active constraints.
 
 mod nmpc_support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use nalgebra::Vector2;
 use nmpc_support::{ModelPlant, R_S_OHM, greybox, params, psi_low, refs_58, settings};
+use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_controller::nmpc::{RtiSolver, RtiStatus};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator, only counting calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
 fn feedback_and_prepare_do_not_allocate() -> Result<(), Box<dyn std::error::Error>> {
@@ -45,11 +22,17 @@ fn feedback_and_prepare_do_not_allocate() -> Result<(), Box<dyn std::error::Erro
         let mut applied = Vector2::zeros();
         let mut iterations = 0;
         for cycle in 0..200 {
-            let before = ALLOCATIONS.load(Ordering::SeqCst);
-            let out = rti.feedback(&plant.psi, &p, &refs);
-            rti.prepare();
-            let after = ALLOCATIONS.load(Ordering::SeqCst);
-            assert_eq!(after, before, "N = {n}, cycle {cycle}: allocated");
+            let (out, allocations) = counted(true, || {
+                let out = rti.feedback(&plant.psi, &p, &refs);
+                rti.prepare();
+                out
+            });
+            assert_eq!(
+                allocations.count,
+                0,
+                "N = {n}, cycle {cycle}: allocated; first allocation at:\n{}",
+                allocations.where_first()
+            );
             assert_eq!(out.status, RtiStatus::Solved);
             iterations += out.qp_iterations;
             plant.step(&applied, &p);

@@ -1,38 +1,15 @@
 //! The active-set solver does not allocate in `set_hessian` or `solve` (cold, warm,
-//! degenerate and infeasible instances), checked with a counting global allocator.
+//! degenerate and infeasible instances), checked with the counting global allocator of
+//! `rsm-alloc-counter`, which counts the allocations of the measuring thread only.
 
 mod qp_support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use qp_support::{Kind, Rng, random_qp};
+use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_controller::qp::{ActiveSetQp, QpSettings};
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator, only counting calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
 fn set_hessian_and_solve_do_not_allocate() {
@@ -49,12 +26,18 @@ fn set_hessian_and_solve_do_not_allocate() {
         let qp = random_qp(&mut rng, stages, kinds[case % 5]);
         let mut solver =
             ActiveSetQp::new(qp.n, qp.a.nrows(), QpSettings::default()).expect("workspace");
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
-        solver.set_hessian(&qp.h).expect("SPD");
-        let cold = solver.solve(&qp.g, &qp.a, &qp.b, false);
-        let warm = solver.solve(&qp.g, &qp.a, &qp.b, true);
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
-        assert_eq!(after, before, "case {case}: allocated");
+        let ((cold, warm), allocations) = counted(true, || {
+            solver.set_hessian(&qp.h).expect("SPD");
+            let cold = solver.solve(&qp.g, &qp.a, &qp.b, false);
+            let warm = solver.solve(&qp.g, &qp.a, &qp.b, true);
+            (cold, warm)
+        });
+        assert_eq!(
+            allocations.count,
+            0,
+            "case {case}: allocated; first allocation at:\n{}",
+            allocations.where_first()
+        );
         assert_eq!(cold, warm);
     }
 }

@@ -1,14 +1,14 @@
-//! Proves that the real-time functions never allocate: a counting global allocator wraps the
-//! system allocator for this test binary (one test, so no other thread allocates meanwhile).
+//! Proves that the real-time functions never allocate: the counting global allocator of
+//! `rsm-alloc-counter` wraps the system allocator for this test binary and counts the
+//! allocations of the measuring thread only.
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use common::{Rng, polar};
 use nalgebra::{Vector2, Vector3};
+use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_inverter::{
     abc_from_alpha_beta, alpha_beta_from_abc, alpha_beta_from_dq, alpha_beta_from_switch_state,
     alpha_beta_mean_from_duty, dq_from_alpha_beta, is_in_hexagon, is_in_safety_hexagon_dq,
@@ -16,33 +16,8 @@ use rsm_inverter::{
     segments_from_duty, svm_from_alpha_beta,
 };
 
-struct CountingAllocator;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards every call unchanged to `System`, which upholds the `GlobalAlloc`
-// contract; the counter has no effect on the returned memory.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
 fn real_time_functions_do_not_allocate() {
@@ -58,25 +33,31 @@ fn real_time_functions_do_not_allocate() {
         }
     }
 
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    let mut checksum = 0.0;
-    for &(u_ab, u_dc_v, angle) in &inputs {
-        let out = svm_from_alpha_beta(&u_ab, u_dc_v);
-        let segments = segments_from_duty(&out.duty_abc);
-        checksum += segments[3].duration_ratio;
-        checksum += alpha_beta_from_switch_state(segments[1].state, u_dc_v).x;
-        checksum += alpha_beta_mean_from_duty(&out.duty_abc, u_dc_v).y;
-        let u_dq = dq_from_alpha_beta(&u_ab, angle);
-        checksum += alpha_beta_from_dq(&u_dq, angle).x + rotate(&u_dq, angle).y;
-        checksum += alpha_beta_from_abc(&abc_from_alpha_beta(&u_ab)).x;
-        checksum += alpha_beta_from_abc(&Vector3::new(1.0, 2.0, 3.0)).y;
-        checksum += project_onto_disk(&u_dq, u_dc_v).0.x + limit_to_hexagon(&u_ab, u_dc_v).0.y;
-        let (c_matrix, offsets) = safety_hexagon_dq(u_dc_v);
-        checksum += (c_matrix * u_dq - offsets).sum() + safety_hexagon_vertices_dq(u_dc_v)[1].y;
-        checksum += f64::from(u8::from(is_in_hexagon(&u_ab, u_dc_v)))
-            + f64::from(u8::from(is_in_safety_hexagon_dq(&u_dq, u_dc_v)));
-    }
+    let (checksum, allocations) = counted(true, || {
+        let mut checksum = 0.0;
+        for &(u_ab, u_dc_v, angle) in &inputs {
+            let out = svm_from_alpha_beta(&u_ab, u_dc_v);
+            let segments = segments_from_duty(&out.duty_abc);
+            checksum += segments[3].duration_ratio;
+            checksum += alpha_beta_from_switch_state(segments[1].state, u_dc_v).x;
+            checksum += alpha_beta_mean_from_duty(&out.duty_abc, u_dc_v).y;
+            let u_dq = dq_from_alpha_beta(&u_ab, angle);
+            checksum += alpha_beta_from_dq(&u_dq, angle).x + rotate(&u_dq, angle).y;
+            checksum += alpha_beta_from_abc(&abc_from_alpha_beta(&u_ab)).x;
+            checksum += alpha_beta_from_abc(&Vector3::new(1.0, 2.0, 3.0)).y;
+            checksum += project_onto_disk(&u_dq, u_dc_v).0.x + limit_to_hexagon(&u_ab, u_dc_v).0.y;
+            let (c_matrix, offsets) = safety_hexagon_dq(u_dc_v);
+            checksum += (c_matrix * u_dq - offsets).sum() + safety_hexagon_vertices_dq(u_dc_v)[1].y;
+            checksum += f64::from(u8::from(is_in_hexagon(&u_ab, u_dc_v)))
+                + f64::from(u8::from(is_in_safety_hexagon_dq(&u_dq, u_dc_v)));
+        }
+        checksum
+    });
     black_box(checksum);
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
-    assert_eq!(after - before, 0, "allocations on the real-time path");
+    assert_eq!(
+        allocations.count,
+        0,
+        "allocations on the real-time path; first allocation at:\n{}",
+        allocations.where_first()
+    );
 }

@@ -1,7 +1,8 @@
 //! The real-time operations allocate nothing once the ports are connected: receive, every
-//! wait strategy, notify/listen, the periodic clock and the latency histogram. A counting
-//! global allocator (this test binary only) counts the allocations of the measuring thread
-//! and records a backtrace of the first one, so a failure says where it happened.
+//! wait strategy, notify/listen, the periodic clock and the latency histogram. The counting
+//! global allocator of `rsm-alloc-counter` (installed for this test binary) counts the
+//! allocations of the measuring thread and records a backtrace of the first one, so a
+//! failure says where it happened.
 //!
 //! Publishing is the exception, and it is pinned down exactly: iceoryx2 0.10 allocates one
 //! `Rc` per loan (`Publisher::loan_uninit` -> `SampleMutUninit::new` ->
@@ -9,10 +10,9 @@
 //! sample is sent; upstream issue eclipse-iceoryx/iceoryx2#101). The test allows at most that
 //! one allocation per publish, and only there.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::{Cell, RefCell};
 use std::error::Error;
 
+use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_ipc::fixtures::Fixture;
 use rsm_ipc::names::EventDirection;
 use rsm_ipc::services::SubscriberRole;
@@ -21,93 +21,22 @@ use rsm_ipc::{
     WaitStrategy, Waiter, monotonic_now_ns,
 };
 
-struct CountingAllocator;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static CAPTURE: Cell<bool> = const { Cell::new(true) };
-    static IN_HOOK: Cell<bool> = const { Cell::new(false) };
-    static COUNT: Cell<u64> = const { Cell::new(0) };
-    static FIRST: RefCell<Option<String>> = const { RefCell::new(None) };
-}
-
-fn note_allocation() {
-    // `try_with`: the thread-locals may already be gone while a thread shuts down.
-    let armed = ARMED.try_with(Cell::get).unwrap_or(false);
-    let in_hook = IN_HOOK.try_with(Cell::get).unwrap_or(true);
-    if armed && !in_hook {
-        IN_HOOK.with(|h| h.set(true));
-        COUNT.with(|c| c.set(c.get() + 1));
-        if CAPTURE.with(Cell::get) {
-            FIRST.with(|f| {
-                if f.borrow().is_none() {
-                    let trace = std::backtrace::Backtrace::force_capture().to_string();
-                    *f.borrow_mut() = Some(trace);
-                }
-            });
-        }
-        IN_HOOK.with(|h| h.set(false));
-    }
-}
-
-// SAFETY: forwards to the system allocator; only counts.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note_allocation();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note_allocation();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
-
-/// Allocations made by `f` on this thread (not counting those of nested `counted` calls),
-/// and, if `capture`, the backtrace of the first one. Nests: the enclosing count resumes.
-fn counted<R>(capture: bool, f: impl FnOnce() -> R) -> (R, u64, Option<String>) {
-    let saved = (
-        ARMED.with(Cell::get),
-        CAPTURE.with(Cell::get),
-        COUNT.with(Cell::get),
-        FIRST.with(|t| t.borrow_mut().take()),
-    );
-    COUNT.with(|c| c.set(0));
-    CAPTURE.with(|c| c.set(capture));
-    ARMED.with(|a| a.set(true));
-    let result = f();
-    ARMED.with(|a| a.set(false));
-    let count = COUNT.with(Cell::get);
-    let first = FIRST.with(|t| t.borrow_mut().take());
-    ARMED.with(|a| a.set(saved.0));
-    CAPTURE.with(|c| c.set(saved.1));
-    COUNT.with(|c| c.set(saved.2));
-    FIRST.with(|t| *t.borrow_mut() = saved.3);
-    (result, count, first)
-}
 
 /// The counter sees allocations, also inside a nested count.
 #[test]
 fn the_counter_counts() {
-    let ((_, inner, inner_first), outer, outer_first) = counted(true, || {
+    let ((_, inner), outer) = counted(true, || {
         let v: Vec<u64> = Vec::with_capacity(std::hint::black_box(16));
         std::hint::black_box(v);
         counted(true, || {
             std::hint::black_box(Box::new(std::hint::black_box(7_u64)))
         })
     });
-    assert_eq!((outer, inner), (1, 1));
-    assert!(outer_first.is_some_and(|t| t.contains("the_counter_counts")));
-    assert!(inner_first.is_some());
+    assert_eq!((outer.count, inner.count), (1, 1));
+    assert!(outer.where_first().contains("the_counter_counts"));
+    assert!(inner.first_backtrace.is_some());
 }
 
 /// Counts the allocations of one publish; the first backtrace only for the first call.
@@ -124,12 +53,12 @@ impl PublishAllocations {
         publisher: &rsm_ipc::Publisher<T>,
         sample: &T,
     ) -> Result<usize, rsm_ipc::services::PublishError> {
-        let (result, n, trace) = counted(self.calls == 0, || publisher.publish(sample));
+        let (result, seen) = counted(self.calls == 0, || publisher.publish(sample));
         self.calls += 1;
-        self.allocations += n;
-        self.worst = self.worst.max(n);
+        self.allocations += seen.count;
+        self.worst = self.worst.max(seen.count);
         if self.first_trace.is_none() {
-            self.first_trace = trace;
+            self.first_trace = seen.first_backtrace;
         }
         result
     }
@@ -169,7 +98,7 @@ fn real_time_operations_do_not_allocate() -> Result<(), Box<dyn Error>> {
         worst: 0,
         first_trace: None,
     };
-    let (result, others, first_other) = counted(true, || -> Result<(), Box<dyn Error>> {
+    let (result, others) = counted(true, || -> Result<(), Box<dyn Error>> {
         for k in 1..=CYCLES {
             let tick = clock.wait();
             latencies.record(tick.latency_ns());
@@ -196,14 +125,15 @@ fn real_time_operations_do_not_allocate() -> Result<(), Box<dyn Error>> {
     result?;
     assert_eq!(latencies.count(), CYCLES);
     eprintln!(
-        "{} publishes made {} allocations (worst {} in one publish); everything else made {others}",
-        publishes.calls, publishes.allocations, publishes.worst
+        "{} publishes made {} allocations (worst {} in one publish); everything else made {}",
+        publishes.calls, publishes.allocations, publishes.worst, others.count
     );
     assert_eq!(
-        others,
+        others.count,
         0,
-        "receive/wait/notify/listen/clock allocated {others} times; first allocation at:\n{}",
-        first_other.unwrap_or_default()
+        "receive/wait/notify/listen/clock allocated {} times; first allocation at:\n{}",
+        others.count,
+        others.where_first()
     );
     assert!(
         publishes.worst <= 1,

@@ -1,45 +1,21 @@
 //! The real-time paths of the FEM map, the guarded inverse, the MTPA lookup, the reduced
-//! inductances and the speed limit do not allocate: checked with a counting global
-//! allocator, which is per test binary, so this file holds only this test.
+//! inductances and the speed limit do not allocate: checked with the counting global
+//! allocator of `rsm-alloc-counter` (installed for this test binary), which counts the
+//! allocations of the measuring thread only.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::Vector2;
+use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_machine::fem::{FemFluxMap, Interpolation, MachineData};
 use rsm_machine::flux_model::{InverseSettings, current_from_flux, reduced_inductances};
 use rsm_machine::mtpa::MtpaTable;
 use rsm_machine::speed_limit::speed_limit;
 use rsm_machine::{FluxModel, torque_nm};
 
-struct CountingAllocator;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
 fn real_time_paths_do_not_allocate() -> Result<(), Box<dyn std::error::Error>> {
@@ -58,30 +34,38 @@ fn real_time_paths_do_not_allocate() -> Result<(), Box<dyn std::error::Error>> {
         Vector2::new(55.0, 3.0),
         Vector2::new(f64::NAN, 0.0),
     ];
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    let mut sink = 0.0;
-    for map in [&bilinear, &hermite] {
-        for i in &currents {
-            let (psi, jac) = map.psi_and_jacobian(i);
-            sink += map.psi_dq_wb(i).x + psi.y + jac[(0, 0)];
-            sink += torque_nm(2.0, i, &psi);
-            if let Some(reduced) = reduced_inductances(&jac) {
-                sink += reduced.l_dy_h;
-            }
-            for target in [psi, Vector2::new(2.0, 0.0)] {
-                let result = current_from_flux(map, &target, &Vector2::zeros(), &bounds, &settings);
-                sink += result.converged().map_or(0.0, |i| i.x);
+    let (sink, allocations) = counted(true, || {
+        let mut sink = 0.0;
+        for map in [&bilinear, &hermite] {
+            for i in &currents {
+                let (psi, jac) = map.psi_and_jacobian(i);
+                sink += map.psi_dq_wb(i).x + psi.y + jac[(0, 0)];
+                sink += torque_nm(2.0, i, &psi);
+                if let Some(reduced) = reduced_inductances(&jac) {
+                    sink += reduced.l_dy_h;
+                }
+                for target in [psi, Vector2::new(2.0, 0.0)] {
+                    let result =
+                        current_from_flux(map, &target, &Vector2::zeros(), &bounds, &settings);
+                    sink += result.converged().map_or(0.0, |i| i.x);
+                }
             }
         }
-    }
-    for m in [-80.0, -58.0, 0.0, 14.5, 58.0, 72.0, f64::NAN] {
-        let point = table.reference(m);
-        sink += point.i_q_a;
-        if let Ok(limit) = speed_limit(&point.i_dq_a(), &point.psi_dq_wb(), 556.0, 0.45, 2.0) {
-            sink += limit.omega_m_rad_s;
+        for m in [-80.0, -58.0, 0.0, 14.5, 58.0, 72.0, f64::NAN] {
+            let point = table.reference(m);
+            sink += point.i_q_a;
+            if let Ok(limit) = speed_limit(&point.i_dq_a(), &point.psi_dq_wb(), 556.0, 0.45, 2.0) {
+                sink += limit.omega_m_rad_s;
+            }
         }
-    }
+        sink
+    });
     black_box(sink);
-    assert_eq!(ALLOCATIONS.load(Ordering::SeqCst) - before, 0);
+    assert_eq!(
+        allocations.count,
+        0,
+        "the real-time paths allocated; first allocation at:\n{}",
+        allocations.where_first()
+    );
     Ok(())
 }

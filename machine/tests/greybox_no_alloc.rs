@@ -1,41 +1,16 @@
 //! The grey-box model's real-time path (psi and its Jacobian, eqs. 4-8, and the guarded
-//! inverse on it) does not allocate: checked with a counting global allocator, which is
-//! per test binary, so this file holds only this test.
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+//! inverse on it) does not allocate: checked with the counting global allocator of
+//! `rsm-alloc-counter` (installed for this test binary), which counts the allocations of
+//! the measuring thread only.
 
 use nalgebra::Vector2;
+use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_machine::FluxModel;
 use rsm_machine::flux_model::{CurrentBox, InverseSettings, current_from_flux};
 use rsm_machine::greybox::{GreyBoxFlux, axis_eval};
 
-struct CountingAllocator;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: CountingAllocator = CountingAllocator;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
 fn psi_jacobian_and_inverse_do_not_allocate() {
@@ -48,20 +23,26 @@ fn psi_jacobian_and_inverse_do_not_allocate() {
         max_dq_a: Vector2::new(40.0, 40.0),
     };
     let settings = InverseSettings::default();
-    let mut checksum = 0.0;
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
-    for k in 0..2000 {
-        let i = Vector2::new(-40.0 + 0.04 * k as f64, 35.0 - 0.03 * k as f64);
-        let (psi, jac) = model.psi_and_jacobian(&i);
-        checksum += psi.x + psi.y + jac[(0, 1)] + model.psi_dq_wb(&i).x;
-        checksum += axis_eval(&model.theta_q, i.y, i.x).d_own_h;
-        if let Some(back) =
-            current_from_flux(&model, &psi, &Vector2::zeros(), &bounds, &settings).converged()
-        {
-            checksum += back.x;
+    let (checksum, allocations) = counted(true, || {
+        let mut checksum = 0.0;
+        for k in 0..2000 {
+            let i = Vector2::new(-40.0 + 0.04 * k as f64, 35.0 - 0.03 * k as f64);
+            let (psi, jac) = model.psi_and_jacobian(&i);
+            checksum += psi.x + psi.y + jac[(0, 1)] + model.psi_dq_wb(&i).x;
+            checksum += axis_eval(&model.theta_q, i.y, i.x).d_own_h;
+            if let Some(back) =
+                current_from_flux(&model, &psi, &Vector2::zeros(), &bounds, &settings).converged()
+            {
+                checksum += back.x;
+            }
         }
-    }
-    let after = ALLOCATIONS.load(Ordering::SeqCst);
+        checksum
+    });
     assert!(checksum.is_finite());
-    assert_eq!(after - before, 0, "the grey-box real-time path allocated");
+    assert_eq!(
+        allocations.count,
+        0,
+        "the grey-box real-time path allocated; first allocation at:\n{}",
+        allocations.where_first()
+    );
 }
