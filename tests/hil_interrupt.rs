@@ -3,33 +3,14 @@
 
 mod hil_support;
 
-use std::time::Duration;
-
 use rsm_ipc::{Actuation, CycleTiming, Measurement, Stream};
 use rsm_recordings::read_recording;
 
 #[test]
 fn sigint_stops_the_run_with_a_complete_recording() {
-    let dir = hil_support::scratch_dir("interrupt");
-    let record = dir.join("run.mcap");
-    let launcher = hil_support::spawn_run(&[
-        "--mode",
-        "lockstep",
-        "--controller",
-        "pi",
-        "--duration",
-        "60",
-        "--record",
-        record.to_str().expect("utf-8 path"),
-        "--json",
-    ]);
-    hil_support::wait_for_child(launcher.id(), "plant", Duration::from_secs(60))
-        .expect("the plant process starts");
-    assert!(hil_support::wait_for_file(
-        &record,
-        20_000,
-        Duration::from_secs(60)
-    ));
+    let hil_support::LongRun {
+        launcher, record, ..
+    } = hil_support::start_long_run("interrupt");
     hil_support::send_signal(i32::try_from(launcher.id()).expect("pid"), libc::SIGINT);
     let output = launcher.wait_with_output().expect("launcher");
     assert!(

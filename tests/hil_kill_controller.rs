@@ -5,37 +5,18 @@
 
 mod hil_support;
 
-use std::time::Duration;
-
 use rsm_ipc::{Actuation, CycleTiming, Measurement, PlantTruth, cycle_flags};
 use rsm_recordings::read_recording;
 
 #[test]
 fn killing_the_controller_stops_the_run_in_the_safe_state() {
-    let dir = hil_support::scratch_dir("kill-controller");
-    let record = dir.join("run.mcap");
-    let launcher = hil_support::spawn_run(&[
-        "--mode",
-        "lockstep",
-        "--controller",
-        "pi",
-        "--duration",
-        "60",
-        "--record",
-        record.to_str().expect("utf-8 path"),
-        "--json",
-    ]);
-    let controller =
-        hil_support::wait_for_child(launcher.id(), "controller", Duration::from_secs(60))
-            .expect("the controller process starts");
-    let plant = hil_support::wait_for_child(launcher.id(), "plant", Duration::from_secs(60))
-        .expect("the plant process starts");
-    // The recorder flushes every 0.5 s: wait until the run has written data.
-    assert!(hil_support::wait_for_file(
-        &record,
-        20_000,
-        Duration::from_secs(60)
-    ));
+    let hil_support::LongRun {
+        launcher,
+        record,
+        plant,
+        controller,
+        ..
+    } = hil_support::start_long_run("kill-controller");
     hil_support::send_signal(controller, libc::SIGKILL);
     let output = launcher.wait_with_output().expect("launcher");
     let stderr = String::from_utf8_lossy(&output.stderr);
@@ -111,7 +92,7 @@ fn killing_the_controller_stops_the_run_in_the_safe_state() {
     );
 
     // The next run starts without manual cleanup of the killed process's resources.
-    let next_record = dir.join("next.mcap");
+    let next_record = record.with_file_name("next.mcap");
     let next = hil_support::run(&[
         "--mode",
         "lockstep",

@@ -13,31 +13,13 @@ use rsm_recordings::read_recording;
 
 #[test]
 fn killing_the_plant_fails_the_run_and_keeps_the_recording() {
-    let dir = hil_support::scratch_dir("kill-plant");
-    let record = dir.join("run.mcap");
-    let launcher = hil_support::spawn_run(&[
-        "--mode",
-        "lockstep",
-        "--controller",
-        "pi",
-        "--duration",
-        "60",
-        "--record",
-        record.to_str().expect("utf-8 path"),
-        "--json",
-    ]);
-    let plant = hil_support::wait_for_child(launcher.id(), "plant", Duration::from_secs(60))
-        .expect("the plant process starts");
-    let controller =
-        hil_support::wait_for_child(launcher.id(), "controller", Duration::from_secs(5))
-            .expect("the controller process runs");
-    let recorder = hil_support::wait_for_child(launcher.id(), "recorder", Duration::from_secs(5))
-        .expect("the recorder process runs");
-    assert!(hil_support::wait_for_file(
-        &record,
-        20_000,
-        Duration::from_secs(60)
-    ));
+    let hil_support::LongRun {
+        launcher,
+        record,
+        plant,
+        controller,
+        recorder,
+    } = hil_support::start_long_run("kill-plant");
     hil_support::send_signal(plant, libc::SIGKILL);
     let output = launcher.wait_with_output().expect("launcher");
     let stderr = String::from_utf8_lossy(&output.stderr);

@@ -4,35 +4,18 @@
 
 mod hil_support;
 
-use std::time::Duration;
-
 use rsm_ipc::Measurement;
 use rsm_recordings::read_recording;
 
 #[test]
 fn killing_the_recorder_fails_the_run_and_leaves_a_readable_file() {
-    let dir = hil_support::scratch_dir("kill-recorder");
-    let record = dir.join("run.mcap");
-    let launcher = hil_support::spawn_run(&[
-        "--mode",
-        "lockstep",
-        "--controller",
-        "pi",
-        "--duration",
-        "60",
-        "--record",
-        record.to_str().expect("utf-8 path"),
-        "--json",
-    ]);
-    let recorder = hil_support::wait_for_child(launcher.id(), "recorder", Duration::from_secs(60))
-        .expect("the recorder process starts");
-    let plant = hil_support::wait_for_child(launcher.id(), "plant", Duration::from_secs(60))
-        .expect("the plant process starts");
-    assert!(hil_support::wait_for_file(
-        &record,
-        20_000,
-        Duration::from_secs(60)
-    ));
+    let hil_support::LongRun {
+        launcher,
+        record,
+        plant,
+        recorder,
+        ..
+    } = hil_support::start_long_run("kill-recorder");
     hil_support::send_signal(recorder, libc::SIGKILL);
     let output = launcher.wait_with_output().expect("launcher");
     let stderr = String::from_utf8_lossy(&output.stderr);

@@ -130,3 +130,51 @@ pub fn wait_for_file(path: &Path, bytes: u64, timeout: Duration) -> bool {
     }
     false
 }
+
+/// A long lockstep run of the PI controller (60 s of scenario), recording to
+/// `run.mcap` in a scratch directory, for the tests that stop it from outside.
+pub struct LongRun {
+    /// The `rsm-hil run` launcher (stdout and stderr piped).
+    pub launcher: Child,
+    /// The recording.
+    pub record: PathBuf,
+    /// The three processes of the set.
+    pub plant: i32,
+    pub controller: i32,
+    pub recorder: i32,
+}
+
+/// Starts a [`LongRun`] for test `name` and returns once all three processes run and the
+/// recording has data on the disk (the recorder flushes every 0.5 s).
+pub fn start_long_run(name: &str) -> LongRun {
+    let dir = scratch_dir(name);
+    let record = dir.join("run.mcap");
+    let launcher = spawn_run(&[
+        "--mode",
+        "lockstep",
+        "--controller",
+        "pi",
+        "--duration",
+        "60",
+        "--record",
+        record.to_str().expect("utf-8 path"),
+        "--json",
+    ]);
+    let start = Duration::from_secs(60);
+    let plant = wait_for_child(launcher.id(), "plant", start).expect("the plant process starts");
+    let controller =
+        wait_for_child(launcher.id(), "controller", start).expect("the controller process runs");
+    let recorder =
+        wait_for_child(launcher.id(), "recorder", start).expect("the recorder process runs");
+    assert!(
+        wait_for_file(&record, 20_000, start),
+        "the recording gets data"
+    );
+    LongRun {
+        launcher,
+        record,
+        plant,
+        controller,
+        recorder,
+    }
+}
