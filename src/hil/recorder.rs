@@ -129,8 +129,10 @@ pub enum RecorderError {
     Finish(#[from] FinishError),
 }
 
-/// Running statistics.
-struct Stats {
+/// The run's statistics, accumulated sample by sample: what the recorder reports at the
+/// end of a run, and what `rsm-hil report` computes again from a recording
+/// ([`crate::report`]), with one implementation.
+pub struct RunStats {
     summary: RecorderSummary,
     turnaround: LatencyHistogram,
     transport_in: LatencyHistogram,
@@ -144,8 +146,15 @@ struct Stats {
     last_seq: HashMap<&'static str, u64>,
 }
 
-impl Stats {
-    fn new() -> Self {
+impl Default for RunStats {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl RunStats {
+    /// No samples yet.
+    pub fn new() -> Self {
         Self {
             summary: RecorderSummary {
                 turnaround_histogram_25us: vec![0; HISTOGRAM_BINS],
@@ -167,7 +176,7 @@ impl Stats {
     /// Counts a sample and the gap in `seq` before it: a gap in a stream the plant
     /// publishes every cycle is a sample the recorder lost; a gap in the actuations is a
     /// measurement the controller never answered (it takes the newest one).
-    fn count<T: RecordedSample>(&mut self, seq: u64) {
+    pub fn count<T: RecordedSample>(&mut self, seq: u64) {
         let name = T::STREAM.name();
         *self.summary.samples.entry(name.to_owned()).or_insert(0) += 1;
         if let Some(last) = self.last_seq.insert(name, seq)
@@ -181,7 +190,9 @@ impl Stats {
         }
     }
 
-    fn timing(&mut self, t: &CycleTiming) {
+    /// Counts a cycle closed by the deadline monitor: misses, fallback periods, the safe
+    /// state, and the turnaround with its breakdown of the cycles with an actuation.
+    pub fn timing(&mut self, t: &CycleTiming) {
         let s = &mut self.summary;
         s.cycles += 1;
         if t.flags & cycle_flags::DEADLINE_MISSED != 0 {
@@ -209,32 +220,46 @@ impl Stats {
         }
     }
 
-    /// Pairs the current reference and the true current of sample `seq`, whichever comes
-    /// first, and accumulates the error of each complete pair.
-    fn pair(&mut self, seq: u64, i_ref: Option<[f64; 2]>, i_true: Option<[f64; 2]>) {
-        let (r, t) = match (i_ref, i_true) {
-            (Some(r), _) => match self.i_true_by_seq.remove(&seq) {
-                Some(t) => (r, t),
-                None => {
-                    self.i_ref_by_seq.insert(seq, r);
-                    return;
-                }
-            },
-            (None, Some(t)) => match self.i_ref_by_seq.remove(&seq) {
-                Some(r) => (r, t),
-                None => {
-                    self.i_true_by_seq.insert(seq, t);
-                    return;
-                }
-            },
-            (None, None) => return,
-        };
-        let e = (r[0] - t[0]).hypot(r[1] - t[1]);
+    /// The controller's current reference of sample `seq` (paired with the current of
+    /// [`RunStats::current`], whichever comes first).
+    pub fn current_reference(&mut self, seq: u64, i_ref_dq_a: [f64; 2]) {
+        match self.i_true_by_seq.remove(&seq) {
+            Some(i) => self.accumulate_error(i_ref_dq_a, i),
+            None => {
+                self.i_ref_by_seq.insert(seq, i_ref_dq_a);
+            }
+        }
+    }
+
+    /// The current of sample `seq` the reference is compared with (the plant's true
+    /// current; a report of a recording without it uses the measured one).
+    pub fn current(&mut self, seq: u64, i_dq_a: [f64; 2]) {
+        match self.i_ref_by_seq.remove(&seq) {
+            Some(r) => self.accumulate_error(r, i_dq_a),
+            None => {
+                self.i_true_by_seq.insert(seq, i_dq_a);
+            }
+        }
+    }
+
+    fn accumulate_error(&mut self, r: [f64; 2], i: [f64; 2]) {
+        let e = (r[0] - i[0]).hypot(r[1] - i[1]);
         self.error_sq_sum += e * e;
         self.error_count += 1;
     }
 
-    fn finish(mut self) -> RecorderSummary {
+    /// Samples with both a current reference and a current (the RMS error's count).
+    pub fn current_error_count(&self) -> u64 {
+        self.error_count
+    }
+
+    /// Cycles with an actuation (the turnaround percentiles' count).
+    pub fn answered_cycles(&self) -> u64 {
+        self.turnaround.count()
+    }
+
+    /// The summary (percentiles, RMS current error; 0 where nothing was counted).
+    pub fn finish(mut self) -> RecorderSummary {
         let s = &mut self.summary;
         s.turnaround_us = self.turnaround.summary().into();
         s.transport_in_us = self.transport_in.summary().into();
@@ -300,7 +325,7 @@ pub fn run_recorder(
     report_warnings(Role::Recorder, &warnings);
     on_ready();
 
-    let mut stats = Stats::new();
+    let mut stats = RunStats::new();
     let mut seen_any = false;
     let mut last_flush = Instant::now();
     let mut idle_since = Instant::now();
@@ -366,17 +391,17 @@ fn create_writer(setup: &ProcessSetup, path: &Path) -> Result<FileWriter, Record
 fn drain_all(
     inputs: &Inputs,
     writer: &mut Option<FileWriter>,
-    stats: &mut Stats,
+    stats: &mut RunStats,
 ) -> Result<usize, RecorderError> {
     let mut n = 0;
     n += drain(&inputs.setpoints, writer, stats, |_, _| {})?;
     n += drain(&inputs.measurements, writer, stats, |_, _| {})?;
     n += drain(&inputs.actuations, writer, stats, |_, _| {})?;
     n += drain(&inputs.states, writer, stats, |st, s: &ControllerState| {
-        st.pair(s.seq, Some(s.i_ref_dq_a), None);
+        st.current_reference(s.seq, s.i_ref_dq_a);
     })?;
     n += drain(&inputs.truths, writer, stats, |st, t: &PlantTruth| {
-        st.pair(t.seq, None, Some(t.i_dq_a));
+        st.current(t.seq, t.i_dq_a);
     })?;
     n += drain(&inputs.timings, writer, stats, |st, t: &CycleTiming| {
         st.timing(t)
@@ -387,8 +412,8 @@ fn drain_all(
 fn drain<T: RecordedSample + Sequenced>(
     subscriber: &Subscriber<T>,
     writer: &mut Option<FileWriter>,
-    stats: &mut Stats,
-    mut on_sample: impl FnMut(&mut Stats, &T),
+    stats: &mut RunStats,
+    mut on_sample: impl FnMut(&mut RunStats, &T),
 ) -> Result<usize, RecorderError> {
     let mut n = 0;
     while let Some(sample) = subscriber.receive().map_err(IpcError::from)? {

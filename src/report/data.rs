@@ -3,7 +3,8 @@
 //! Time axis: `t = seq * T_s` with `T_s = 1 / run.rate_hz` of the stored configuration
 //! (the plant's sampling instant of period `seq`); streams are joined by `seq`.
 //!
-//! Summary (the metrics of `rsm-hil run --json`, computed from the file):
+//! Summary (the metrics of `rsm-hil run --json`, computed from the file by the recorder's
+//! own [`RunStats`]):
 //! - `cycles`: `CycleTiming` records (cycles closed by the deadline monitor), or the
 //!   measurements when the recording has no `CycleTiming` stream;
 //! - `deadline_misses`: cycles flagged `DEADLINE_MISSED` (`null` without `CycleTiming`);
@@ -18,11 +19,11 @@ use std::path::Path;
 
 use rsm_config::{Config, ControllerKind};
 use rsm_inverter::disk_radius_v;
-use rsm_ipc::{
-    ControllerState, CycleTiming, LatencyHistogram, Measurement, PlantTruth, Setpoint, cycle_flags,
-};
+use rsm_ipc::{ControllerState, CycleTiming, Measurement, PlantTruth, Setpoint};
 use rsm_recordings::Recording;
 use serde::Serialize;
+
+use crate::hil::recorder::{PercentilesUs, RunStats};
 
 /// A series: `(t_s, value)` points in `seq` order.
 pub type Series = Vec<(f64, f64)>;
@@ -56,19 +57,6 @@ pub struct RunSeries {
     pub u_dc_v: Series,
 }
 
-/// Turnaround percentiles in us.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct TurnaroundUs {
-    /// Median.
-    pub p50: f64,
-    /// 99th percentile.
-    pub p99: f64,
-    /// 99.9th percentile.
-    pub p999: f64,
-    /// Maximum.
-    pub max: f64,
-}
-
 /// `summary.json` of one recording (module documentation).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {
@@ -77,7 +65,7 @@ pub struct Summary {
     /// Deadline misses (`None` without `CycleTiming`).
     pub deadline_misses: Option<u64>,
     /// Turnaround percentiles (`None` without `CycleTiming`).
-    pub turnaround_us: Option<TurnaroundUs>,
+    pub turnaround_us: Option<PercentilesUs>,
     /// RMS current error in A (`None` without controller states).
     pub rms_current_error_a: Option<f64>,
     /// The recording.
@@ -141,8 +129,7 @@ pub fn extract(path: &Path, recording: &Recording, warnings: &[String]) -> (RunS
         i_is_true: !truths.is_empty(),
         ..RunSeries::default()
     };
-    let mut error_sq = 0.0;
-    let mut error_n = 0u64;
+    let mut stats = RunStats::new();
     for (&seq, state) in &states {
         let x = t(seq);
         let i = match truths.get(&seq) {
@@ -156,10 +143,9 @@ pub fn extract(path: &Path, recording: &Recording, warnings: &[String]) -> (RunS
                 series.i_a[axis].push((x, i[axis]));
             }
         }
+        stats.current_reference(seq, state.i_ref_dq_a);
         if let Some(i) = i {
-            let e = (state.i_ref_dq_a[0] - i[0]).hypot(state.i_ref_dq_a[1] - i[1]);
-            error_sq += e * e;
-            error_n += 1;
+            stats.current(seq, i);
         }
         series
             .u_ref_abs_v
@@ -182,38 +168,26 @@ pub fn extract(path: &Path, recording: &Recording, warnings: &[String]) -> (RunS
         }
     }
 
-    let mut histogram = LatencyHistogram::new();
-    let mut misses = 0;
     for timing in &timings {
-        if timing.flags & cycle_flags::DEADLINE_MISSED != 0 {
-            misses += 1;
-        }
+        stats.timing(timing);
         if timing.t_act_rx_ns != 0 {
-            histogram.record(timing.turnaround_ns);
             series
                 .turnaround_us
                 .push((t(timing.seq), timing.turnaround_ns as f64 * 1e-3));
         }
     }
-    let us = |ns: u64| ns as f64 * 1e-3;
-    let turnaround = (histogram.count() > 0).then(|| {
-        let s = histogram.summary();
-        TurnaroundUs {
-            p50: us(s.p50_ns),
-            p99: us(s.p99_ns),
-            p999: us(s.p999_ns),
-            max: us(s.max_ns),
-        }
-    });
+    let answered = stats.answered_cycles() > 0;
+    let with_error = stats.current_error_count() > 0;
+    let run = stats.finish();
     let summary = Summary {
         cycles: if timings.is_empty() {
             measurements.len() as u64
         } else {
             timings.len() as u64
         },
-        deadline_misses: (!timings.is_empty()).then_some(misses),
-        turnaround_us: turnaround,
-        rms_current_error_a: (error_n > 0).then(|| (error_sq / error_n as f64).sqrt()),
+        deadline_misses: (!timings.is_empty()).then_some(run.deadline_misses),
+        turnaround_us: answered.then_some(run.turnaround_us),
+        rms_current_error_a: with_error.then_some(run.rms_current_error_a),
         recording: path.display().to_string(),
         controller,
         current_error_against_true_current: !truths.is_empty(),

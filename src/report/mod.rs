@@ -17,7 +17,7 @@ use rsm_recordings::ReadError;
 use serde::Serialize;
 
 use crate::replay::open_recording;
-pub use data::{RunSeries, Summary, TurnaroundUs};
+pub use data::{RunSeries, Summary};
 pub use figures::{DrawError, FIGURES};
 
 /// Name of the summary file in the output directory.
