@@ -353,12 +353,21 @@ fn draw_lines(
         .axis_desc_style((FONT, 16))
         .draw()
         .map_err(|e| e.to_string())?;
+    let (plot_width_px, _) = chart.plotting_area().dim_in_pixel();
     for line in lines.iter().filter(|l| !l.points.is_empty()) {
         let color = line.color;
         // Values above the axis are drawn at its top (off scale).
         let points = line.points.iter().map(move |&(x, y)| (x, y.min(y1)));
+        // A series denser than the pixels is drawn 1 px wide: a thicker polyline grows
+        // miter spikes at its sharp turns, far outside the plotting area (turnaround
+        // spikes of one cycle).
+        let width = if line.points.len() > plot_width_px as usize {
+            1
+        } else {
+            2
+        };
         chart
-            .draw_series(LineSeries::new(points, color.stroke_width(2)))
+            .draw_series(LineSeries::new(points, color.stroke_width(width)))
             .map_err(|e| e.to_string())?
             .label(line.label)
             .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2)));
