@@ -1,0 +1,158 @@
+//! `rsm-hil plant open-loop` end to end (issue 3 point 8): the 58 N*m operating point from a
+//! voltage ramp (the check in plant-sim/README.md: the steady state of the ideal source is
+//! the solution of R i + omega J Psi(i) = u), the CSV columns and rows, `--free-shaft`, and
+//! every kind of bad input as a clear error naming the file and line, exit code 2.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// u = R i + omega J Psi(i) at i = MTPA(58 N*m) = (16.45, 31.99) A, 157 rad/s, FEM map.
+const U_DQ_V: (f64, f64) = (-123.625346, 271.554346);
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("rsm-hil-open-loop-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("scratch directory");
+    dir
+}
+
+fn open_loop(input: &Path, extra: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_rsm-hil"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["plant", "open-loop", "--input"])
+        .arg(input)
+        .args(extra)
+        .output()
+        .expect("rsm-hil plant open-loop")
+}
+
+/// The ramp of the README: 0 to U_DQ_V over 0.2 s, then held until `end_s`.
+fn ramp_csv(end_s: f64) -> String {
+    let mut text = String::from("t_s,u_d_v,u_q_v\n");
+    for k in 0..=100 {
+        let share = f64::from(k) / 100.0;
+        text += &format!(
+            "{:.3},{:.6},{:.6}\n",
+            f64::from(k) * 0.002,
+            U_DQ_V.0 * share,
+            U_DQ_V.1 * share
+        );
+    }
+    text += &format!("{end_s},{},{}\n", U_DQ_V.0, U_DQ_V.1);
+    text
+}
+
+fn rows(output: &Output) -> Vec<Vec<f64>> {
+    String::from_utf8_lossy(&output.stdout)
+        .lines()
+        .skip(1)
+        .map(|line| {
+            line.split(',')
+                .map(|v| v.parse().expect("a number"))
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn the_ideal_source_reaches_the_58_nm_operating_point() {
+    let dir = scratch("ideal");
+    let input = dir.join("ramp.csv");
+    std::fs::write(&input, ramp_csv(3.0)).expect("input");
+    let output = open_loop(&input, &["--speed", "157", "--dt-out", "0.25"]);
+    assert_eq!(
+        output.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert_eq!(
+        stdout.lines().next(),
+        Some("t_s,i_d_a,i_q_a,psi_d_wb,psi_q_wb,torque_nm,omega_m_rad_s,u_dc_v")
+    );
+    let rows = rows(&output);
+    // t = 0, 0.25, ..., 3.0.
+    assert_eq!(rows.len(), 13);
+    assert!(rows.iter().all(|r| r.len() == 8));
+    assert_eq!(rows[0][0], 0.0);
+    let last = &rows[12];
+    assert!((last[0] - 3.0).abs() < 1e-9);
+    // The steady state is the FEM-map solution at MTPA(58 N*m) (to the printed digits of
+    // the voltage: 1e-6 V gives far below 1e-3 A).
+    assert!((last[1] - 16.45).abs() < 1e-3, "i_d {}", last[1]);
+    assert!((last[2] - 31.99).abs() < 1e-3, "i_q {}", last[2]);
+    assert!((last[5] - 58.0).abs() < 0.02, "torque {}", last[5]);
+    assert_eq!(last[6], 157.0);
+}
+
+#[test]
+fn a_free_shaft_is_spun_up_and_held_by_the_load_machine() {
+    let dir = scratch("free");
+    let input = dir.join("ramp.csv");
+    std::fs::write(&input, ramp_csv(0.5)).expect("input");
+    let output = open_loop(
+        &input,
+        &["--speed", "157", "--free-shaft", "--dt-out", "0.05"],
+    );
+    assert_eq!(
+        output.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let rows = rows(&output);
+    assert_eq!(rows.len(), 11);
+    // The default start is from standstill: the load machine's speed loop spins the shaft
+    // up to the reference and then holds it against the RSM's torque.
+    let speeds: Vec<f64> = rows.iter().map(|r| r[6]).collect();
+    assert_eq!(speeds[0], 0.0, "{speeds:?}");
+    assert!(
+        speeds[5..]
+            .iter()
+            .all(|&w| (w - 157.0).abs() < 0.01 * 157.0),
+        "{speeds:?}"
+    );
+    assert!(speeds[5..].iter().any(|&w| w != 157.0), "{speeds:?}");
+}
+
+/// Each bad input: (file text, what stderr must say).
+const BAD_INPUTS: [(&str, &str, &str); 6] = [
+    ("empty", "", "input.csv"),
+    ("missing column", "t_s,u_d_v\n0,1\n", "u_q_v"),
+    ("no rows", "t_s,u_d_v,u_q_v\n", "no command rows"),
+    (
+        "not a number",
+        "t_s,u_d_v,u_q_v\n0,1,2\n0.1,x,2\n",
+        "line 3",
+    ),
+    ("NaN", "t_s,u_d_v,u_q_v\n0,1,2\n0.1,NaN,2\n", "line 3"),
+    (
+        "non-monotone time",
+        "t_s,u_d_v,u_q_v\n0,1,2\n0.2,1,2\n0.1,1,2\n",
+        "line 4",
+    ),
+];
+
+#[test]
+fn bad_input_is_a_clear_error_with_its_line() {
+    let dir = scratch("bad");
+    for (case, text, says) in BAD_INPUTS {
+        let input = dir.join("input.csv");
+        std::fs::write(&input, text).expect("input");
+        let output = open_loop(&input, &[]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{case}: {stderr}");
+        assert!(
+            stderr.contains("input.csv") && stderr.contains(says),
+            "{case}: {stderr}"
+        );
+        assert!(output.stdout.is_empty(), "{case}: no partial output");
+    }
+    let missing = open_loop(&dir.join("no-such.csv"), &[]);
+    let stderr = String::from_utf8_lossy(&missing.stderr);
+    assert_ne!(missing.status.code(), Some(0));
+    assert!(stderr.contains("no-such.csv"), "{stderr}");
+    let bad_speed = open_loop(&dir.join("input.csv"), &["--speed", "nan"]);
+    assert_eq!(bad_speed.status.code(), Some(2));
+}
