@@ -8,7 +8,10 @@
 //!   4000 of 8000, opened by the test thread following the measurement stream), every
 //!   allocation of either thread is recorded with its backtrace. The only ones allowed are
 //!   iceoryx2 0.10's one `Rc` per loan inside `publish` (upstream issue
-//!   eclipse-iceoryx/iceoryx2#101; pinned down exactly in rsm-ipc's `no_alloc` test).
+//!   eclipse-iceoryx/iceoryx2#101; pinned down exactly in rsm-ipc's `no_alloc` test), and
+//!   the controller's check whether the plant is gone, which runs only after 100 ms
+//!   without a measurement (a host stall of this shared VM; no cycle is waiting then) and
+//!   lists the nodes through iceoryx2.
 //!   (Set-up and shutdown allocate, and are outside the window.)
 
 use rsm_alloc_counter::{CountingAllocator, close_window, counted, open_window, watched};
@@ -55,6 +58,8 @@ const WINDOW_SEQ: (u64, u64) = (1_000, 4_000);
 const RUN_CYCLES: u64 = 8_000;
 /// The one allocation iceoryx2 0.10 makes per publish (upstream #101).
 const LOAN_FRAME: &str = "loan_uninit";
+/// The controller's liveness check of a silent plant (`hil::controller::plant_gone`).
+const SILENCE_FRAME: &str = "plant_gone";
 
 #[test]
 fn the_plant_and_controller_loops_allocate_only_in_publish() {
@@ -99,10 +104,10 @@ fn the_plant_and_controller_loops_allocate_only_in_publish() {
         controller_seen.count()
     );
     for (name, seen) in [("plant", &plant_seen), ("controller", &controller_seen)] {
-        let outside = seen.outside(&[LOAN_FRAME]);
+        let outside = seen.outside(&[LOAN_FRAME, SILENCE_FRAME]);
         assert!(
             outside.is_empty(),
-            "the {name} loop allocated outside iceoryx2's publish:\n{}",
+            "the {name} loop allocated outside iceoryx2's publish (and the silent-plant check):\n{}",
             outside
                 .iter()
                 .map(|(trace, n)| format!("{n} times at\n{trace}"))

@@ -86,14 +86,53 @@ fn the_ideal_source_reaches_the_58_nm_operating_point() {
     assert_eq!(last[6], 157.0);
 }
 
+/// With `--free-shaft` the load machine holds the speed: with its torque feed-forward on
+/// (a configuration next to the input whose paths point at the project's `config/`; the
+/// authors' speed loop alone, the default, lets the 58 N*m take the shaft to about 169 rad/s,
+/// see `plant-sim/tests/torque_feedforward.rs`).
 #[test]
 fn a_free_shaft_is_spun_up_and_held_by_the_load_machine() {
     let dir = scratch("free");
     let input = dir.join("ramp.csv");
     std::fs::write(&input, ramp_csv(0.5)).expect("input");
+    let config_dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("config");
+    let default = std::fs::read_to_string(config_dir.join("default.toml")).expect("default.toml");
+    let mut config_text = default.clone();
+    for (from, to) in [
+        (
+            "torque_feedforward = false",
+            "torque_feedforward = true".to_owned(),
+        ),
+        (
+            "data_file = \"rsm_fem.json\"",
+            format!("data_file = {:?}", config_dir.join("rsm_fem.json")),
+        ),
+        (
+            "flux_fit_file = \"greybox_fit.toml\"",
+            format!("flux_fit_file = {:?}", config_dir.join("greybox_fit.toml")),
+        ),
+        (
+            "scenarios_directory = \"scenarios\"",
+            format!("scenarios_directory = {:?}", config_dir.join("scenarios")),
+        ),
+    ] {
+        assert!(config_text.contains(from), "default.toml has `{from}`");
+        config_text = config_text.replace(from, &to);
+    }
+    let config = dir.join("feedforward.toml");
+    std::fs::write(&config, config_text).expect("config");
+    let config_arg = config.to_string_lossy().into_owned();
     let output = open_loop(
         &input,
-        &["--speed", "157", "--free-shaft", "--dt-out", "0.05"],
+        &[
+            "--config",
+            &config_arg,
+            "--speed",
+            "157",
+            "--free-shaft",
+            "--dt-out",
+            "0.05",
+        ],
     );
     assert_eq!(
         output.status.code(),

@@ -26,8 +26,8 @@ pub use controller::{
 };
 pub use error::{ConfigError, Location, Problem};
 pub use plant::{
-    DcLinkConfig, FluxInterpolation, LoadMachineConfig, PlantConfig, SensorsConfig, ShaftConfig,
-    StartConfig, StartMode, VsiModel,
+    DcLinkConfig, FluxInterpolation, Integrator, LoadMachineConfig, PlantConfig, SensorsConfig,
+    ShaftConfig, StartConfig, StartMode, VsiModel,
 };
 pub use run::{
     ControllerWaitConfig, MissPolicy, RealtimeConfig, RecordingConfig, RunConfig, RunMode,

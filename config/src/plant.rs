@@ -25,6 +25,17 @@ pub enum FluxInterpolation {
     Smooth,
 }
 
+/// Fixed-step integrator of the plant's ODE (flux, load-machine current, shaft, DC link).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Integrator {
+    /// Bogacki-Shampine, third order, three stages per step: Simulink's fixed-step `ode3`,
+    /// the authors' solver (authors-simulation §1.1).
+    BogackiShampine,
+    /// Classical Runge-Kutta, fourth order, four stages per step (for verification).
+    Rk4,
+}
+
 /// Initial state of the test bench.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -46,6 +57,8 @@ pub struct PlantConfig {
     /// Fixed integration step in s, in (0, 1e-3]; must divide the PWM period 1/`run.rate_hz`
     /// into a whole number of steps. Default 1e-5 (authors: h = 10 us, 25 steps per period).
     pub internal_step_s: f64,
+    /// Integrator of the fixed step. Default `bogacki_shampine` (as the authors: ode3).
+    pub integrator: Integrator,
     /// Inverter dead time in s, in [0, 1e-4] and below half the PWM period. Default 0 (authors: none).
     pub dead_time_s: f64,
     /// `[plant.dc_link]`.
@@ -66,6 +79,7 @@ impl Default for PlantConfig {
             vsi: VsiModel::Average,
             flux_interpolation: FluxInterpolation::Bilinear,
             internal_step_s: 1e-5,
+            integrator: Integrator::BogackiShampine,
             dead_time_s: 0.0,
             dc_link: DcLinkConfig::default(),
             load_machine: LoadMachineConfig::default(),
@@ -139,7 +153,9 @@ pub struct LoadMachineConfig {
     /// Load-torque feed-forward from the shaft torque sensor (the bench's DR2212): when
     /// `true` the q-current reference gets `-m_rsm_measured / k_t` added (`k_t = 3/2 n_p
     /// psi_PM`), so the load machine answers an RSM torque step without waiting for the
-    /// speed error. Not in the authors' simulation. Default `false` (the authors).
+    /// speed error. Not in the authors' simulation (their speed loop alone lets the
+    /// 58 N*m step take the speed from 157 to about 178 rad/s). Default `false` (the
+    /// authors' loop exactly); `true` holds the speed within 1 %.
     pub torque_feedforward: bool,
     /// Filter of the measured torque of the feed-forward in s, in [0, 10] (a Tustin
     /// first-order filter with one sample of output delay, as LPF1-4; 0 = the measurement

@@ -88,6 +88,23 @@ fn enum_variants_are_lowercase() {
 }
 
 #[test]
+fn unknown_integrator() {
+    let dir = TestDir::with_data_files("integrator");
+    let message = load_error(&dir, "x.toml", "[plant]\nintegrator = \"euler\"\n");
+    assert_contains_all(
+        &message,
+        &[
+            "x.toml",
+            "line 2",
+            "plant.integrator",
+            "unknown variant `euler`",
+            "`bogacki_shampine`",
+            "`rk4`",
+        ],
+    );
+}
+
+#[test]
 fn negative_resistance() {
     let dir = TestDir::with_data_files("negative-resistance");
     let message = load_error(

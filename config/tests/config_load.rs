@@ -6,7 +6,7 @@ mod common;
 use std::path::Path;
 
 use common::{TestDir, config_dir};
-use rsm_config::{Config, ControllerKind, RunMode, StartMode, TerminalCost, VsiModel};
+use rsm_config::{Config, ControllerKind, Integrator, RunMode, StartMode, TerminalCost, VsiModel};
 
 fn default_text() -> String {
     std::fs::read_to_string(config_dir().join("default.toml")).expect("read config/default.toml")
@@ -28,10 +28,12 @@ fn default_toml_has_the_papers_values() {
     let config = Config::load(&path).expect("default.toml in a scratch directory");
     assert_eq!(config.plant.vsi, VsiModel::Average);
     assert_eq!(config.plant.internal_step_s, 1e-5);
+    assert_eq!(config.plant.integrator, Integrator::BogackiShampine);
     assert!(config.plant.dc_link.ideal);
     assert_eq!(config.plant.dc_link.supply_voltage_v, 556.0);
     assert_eq!(config.plant.load_machine.speed_kp_a_s_per_rad, 1.54);
     assert_eq!(config.plant.load_machine.q_current_limit_a, 56.0);
+    assert!(!config.plant.load_machine.torque_feedforward);
     assert_eq!(config.plant.shaft.total_inertia_kg_m2, None);
     assert_eq!(config.plant.start.mode, StartMode::Standstill);
     assert_eq!(config.controller.kind, ControllerKind::Nmpc);

@@ -1,8 +1,9 @@
 //! The flux-linkage map psi = Psi(i) in the rotor (d,q) frame (the algebraic equation of
 //! eq. 3), its Jacobian (the differential inductances), torque by eq. 2, the reduced
 //! inductances of the PI baseline and the guarded inverse i = Psi^-1(psi)
-//! ([`current_from_flux`], Newton; [`FluxModel::inverse_with_jacobian`], which a map may
-//! override with a closed form, as the bilinear FEM map does).
+//! ([`current_from_flux`], Newton; [`FluxModel::inverse_with_jacobian`] and
+//! [`FluxModel::inverse`], which a map may override with a closed form, as the bilinear
+//! FEM map does).
 //!
 //! Implemented by the FEM table ([`crate::fem`]) and the grey-box model
 //! ([`crate::greybox`]). All evaluations are allocation-free and deterministic.
@@ -36,6 +37,22 @@ pub trait FluxModel {
         settings: &InverseSettings,
     ) -> (FluxInverse, Matrix2<f64>) {
         current_and_jacobian_from_flux(self, psi_target_wb, i_guess_a, bounds, settings)
+    }
+
+    /// The inverse of [`FluxModel::inverse_with_jacobian`] without the Jacobian: the same
+    /// result, bit for bit (for callers that only need the current, e.g. the plant's flux
+    /// integration, eq. 3). The default calls [`FluxModel::inverse_with_jacobian`]; a map
+    /// with a closed-form inverse overrides it to skip the Jacobian's arithmetic.
+    #[inline]
+    fn inverse(
+        &self,
+        psi_target_wb: &Vector2<f64>,
+        i_guess_a: &Vector2<f64>,
+        bounds: &CurrentBox,
+        settings: &InverseSettings,
+    ) -> FluxInverse {
+        self.inverse_with_jacobian(psi_target_wb, i_guess_a, bounds, settings)
+            .0
     }
 }
 
@@ -114,8 +131,12 @@ impl CurrentBox {
     }
 
     /// Whether `i_dq_a` lies in the box (boundary included).
+    #[inline]
     pub fn contains(&self, i_dq_a: &Vector2<f64>) -> bool {
-        (0..2).all(|k| self.min_dq_a[k] <= i_dq_a[k] && i_dq_a[k] <= self.max_dq_a[k])
+        self.min_dq_a.x <= i_dq_a.x
+            && i_dq_a.x <= self.max_dq_a.x
+            && self.min_dq_a.y <= i_dq_a.y
+            && i_dq_a.y <= self.max_dq_a.y
     }
 
     /// The point of the box nearest to `i_dq_a` (component-wise clamp).

@@ -16,9 +16,10 @@
 //! # Frames
 //!
 //! * The RSM flux is integrated in the **rotor (d, q) frame**:
-//!   `dψ/dt = u - R_s i - ω_el J ψ` (eq. 3, `v = 0`), `i = Ψ_FEM^-1(ψ)` by the guarded Newton
-//!   inverse of `rsm_machine` on the FEM map (bilinear by default, the C1 Hermite map
-//!   selectable), `m = 3/2 n_p i' J ψ` (eq. 2), `u = T_p(n_p θ_m)^-1 u^s` (eq. 13), with
+//!   `dψ/dt = u - R_s i - ω_el J ψ` (eq. 3, `v = 0`), `i = Ψ_FEM^-1(ψ)` by the inverse of
+//!   `rsm_machine` on the FEM map (bilinear by default: closed form per cell, the guarded
+//!   Newton inverse as fallback; the C1 Hermite map selectable: Newton),
+//!   `m = 3/2 n_p i' J ψ` (eq. 2), `u = T_p(n_p θ_m)^-1 u^s` (eq. 13), with
 //!   `R_s = 0.45 ohm` from the machine data. The authors integrate the stator-frame flux
 //!   `ψ^s = T_p(φ) ψ` (authors-simulation.md §3.3); it is the same ODE. The rotor frame is
 //!   used because the map is a function of the dq current (one rotation per evaluation
@@ -31,10 +32,13 @@
 //!
 //! # Integration
 //!
-//! Classical RK4 with a fixed step of at most `plant.internal_step_s` (default 10 us).
-//! Every interval of constant inverter state (a whole period for the average model, each
-//! segment between two switching instants for the switching model) is split into equal
-//! steps, so switching instants are met exactly, without quantisation to the step.
+//! An explicit Runge-Kutta method (`plant.integrator`): Bogacki-Shampine, third order, three
+//! stages per step (the default: Simulink's fixed-step `ode3`, the authors' solver), or
+//! classical RK4 (fourth order, four stages, for verification), with a fixed step of at
+//! most `plant.internal_step_s` (default 10 us, the authors' `h`). Every interval of
+//! constant inverter state (a whole period for the average model, each segment between two
+//! switching instants for the switching model) is split into equal steps, so switching
+//! instants are met exactly, without quantisation to the step.
 
 mod angle;
 pub mod dc_link;

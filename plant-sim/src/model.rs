@@ -1,4 +1,4 @@
-//! The continuous-time model of the whole bench and its fixed-step RK4 integration.
+//! The continuous-time model of the whole bench and its fixed-step Runge-Kutta integration.
 //!
 //! # Frames and state
 //!
@@ -18,7 +18,7 @@
 //! see [`crate::pmsm`]. Shaft and DC link as in [`crate::shaft`] and [`crate::dc_link`].
 //!
 //! The state also carries energy meters (time integrals of the power flows, integrated by
-//! the same RK4 scheme) and the period integral of the applied rotor-frame voltage.
+//! the same Runge-Kutta scheme) and the period integral of the applied rotor-frame voltage.
 //!
 //! # Voltages
 //!
@@ -31,11 +31,17 @@
 //!
 //! # Integration
 //!
-//! Classical RK4 with a fixed step; an interval of constant input is split into `n` equal
-//! steps of at most the configured step, so switching instants are met exactly.
+//! An explicit Runge-Kutta method with a fixed step (`plant.integrator`,
+//! [`Integrator`]): Bogacki-Shampine, third order with three stages per step (the default:
+//! Simulink's fixed-step `ode3`, the authors' solver; stages at `0, h/2, 3h/4`, weights
+//! `2/9, 3/9, 4/9`), or classical RK4, fourth order with four stages (for verification).
+//! An interval of constant input is split into `n` equal steps of at most the configured
+//! step, so switching instants are met exactly. The stages rotate the inverters' vectors
+//! from the step's start angle ([`AngleCache::rotor_frame_in_step`]), form only the
+//! dynamic part of the stage state and leave the quadratures to the final combination.
 
 use nalgebra::{SVector, UnitComplex, Vector2};
-use rsm_config::DcLinkConfig;
+use rsm_config::{DcLinkConfig, Integrator};
 use rsm_machine::FluxModel;
 use rsm_machine::flux_model::{CurrentBox, FluxInverse, InverseSettings};
 
@@ -79,8 +85,8 @@ pub(crate) type State = SVector<f64, STATE_LEN>;
 
 /// Number of leading state components the right-hand side depends on (flux, PMSM
 /// current, speed, angle, DC link); the rest are quadratures (energy meters, voltage
-/// integral) that nothing reads back, so RK4 needs their stage values only in the final
-/// combination.
+/// integral) that nothing reads back, so the integrator needs their stage values only in
+/// the final combination.
 pub(crate) const DYNAMIC_LEN: usize = 7;
 
 /// The leading [`DYNAMIC_LEN`] components of a state (what the right-hand side reads).
@@ -132,6 +138,25 @@ pub(crate) struct Outputs {
     pub rsm_rotation: UnitComplex<f64>,
 }
 
+/// The right-hand side at one stage, with what the next stage state needs.
+#[derive(Clone, Copy, Debug)]
+struct Rates {
+    /// `dx/dt`.
+    dx: State,
+    /// The RSM current of the stage in A.
+    i_rsm_dq_a: Vector2<f64>,
+    /// `dψ/dt + R_s i = u - ω_el J ψ` in V.
+    dpsi_without_r: Vector2<f64>,
+}
+
+/// What the stages of one integration step share: the inverters' vectors (per volt of DC
+/// link) in the rotor frames at the step's start angle.
+#[derive(Clone, Copy, Debug)]
+struct StepFrame {
+    rsm_leg_dq_per_v: Vector2<f64>,
+    pmsm_leg_dq_per_v: Vector2<f64>,
+}
+
 /// The bench model with its evaluation caches.
 #[derive(Clone, Debug)]
 pub(crate) struct Model<M> {
@@ -145,15 +170,22 @@ pub(crate) struct Model<M> {
     pub shaft: ShaftParams,
     /// Largest integration step in s.
     pub max_step_s: f64,
+    /// The Runge-Kutta method of each step.
+    pub integrator: Integrator,
     /// `1 / shaft.inertia_kg_m2`.
     inverse_inertia_per_kg_m2: f64,
+    /// `1 / pmsm.stator_inductance_h`.
+    pmsm_inverse_inductance_per_h: f64,
     rsm_angle: AngleCache,
     pmsm_angle: AngleCache,
-    /// Warm start of the flux-map inverse: the last solution. (A linear predictor
-    /// `i_last + L^-1 (ψ - ψ_last)` would save Newton iterations on the smooth map but puts
-    /// its arithmetic on the dependency chain of every stage; the closed-form bilinear
-    /// inverse only needs the cell, and the last solution's cell is almost always right.)
-    i_last_a: Vector2<f64>,
+    /// Warm start of the flux-map inverse: the current of the last first stage of a step
+    /// (the previous step's for a first stage, the step's own for the later stages). The
+    /// closed-form bilinear inverse only needs its cell, which is almost always the
+    /// solution's; a guess from the first stage keeps the cell search of the first and
+    /// last stages off the dependency chain from one stage's current to the next stage's
+    /// flux (the last stage's solution would put it there, a linear predictor too), and is
+    /// fresh enough where the switching model's ripple crosses grid lines.
+    i_guess_a: Vector2<f64>,
     /// Inverse evaluations whose flux lay outside the map (current held at the table edge).
     pub out_of_map_count: u64,
     /// Inverse evaluations that did not converge (best iterate used).
@@ -178,6 +210,7 @@ impl<M: FluxModel> Model<M> {
         dc_link: DcLinkConfig,
         shaft: ShaftParams,
         max_step_s: f64,
+        integrator: Integrator,
         theta_m_rad: f64,
     ) -> Self {
         Self {
@@ -189,28 +222,31 @@ impl<M: FluxModel> Model<M> {
             rsm_angle: AngleCache::new(rsm_pole_pairs * theta_m_rad),
             pmsm_angle: AngleCache::new(pmsm.pole_pairs * theta_m_rad),
             inverse_inertia_per_kg_m2: 1.0 / shaft.inertia_kg_m2,
+            pmsm_inverse_inductance_per_h: 1.0 / pmsm.stator_inductance_h,
             pmsm,
             dc_link,
             shaft,
             max_step_s,
-            i_last_a: Vector2::zeros(),
+            integrator,
+            i_guess_a: Vector2::zeros(),
             out_of_map_count: 0,
             inverse_failure_count: 0,
         }
     }
 
-    /// The RSM current for the flux `psi_dq_wb`: the map's inverse
-    /// ([`FluxModel::inverse_with_jacobian`]: closed form per cell on the bilinear FEM map,
-    /// guarded Newton otherwise), warm-started at the last solution. Outside the map the
-    /// nearest boundary point is used (the authors' inverse clamps at the grid edges, §3.3).
+    /// The RSM current for the flux `psi_dq_wb`: the map's inverse ([`FluxModel::inverse`]:
+    /// closed form per cell on the bilinear FEM map, guarded Newton otherwise),
+    /// warm-started at the current of the last first stage of a step. Outside the map the
+    /// nearest boundary point is used (the authors' inverse clamps at the grid edges,
+    /// §3.3); such evaluations and failed ones are counted.
+    #[inline(always)]
     pub fn rsm_current_a(&mut self, psi_dq_wb: &Vector2<f64>) -> Vector2<f64> {
-        let (result, _) = self.flux_map.inverse_with_jacobian(
+        match self.flux_map.inverse(
             psi_dq_wb,
-            &self.i_last_a,
+            &self.i_guess_a,
             &self.current_box,
             &self.inverse_settings,
-        );
-        let i = match result {
+        ) {
             FluxInverse::Converged { i_dq_a, .. } => i_dq_a,
             FluxInverse::Unreachable { i_dq_a, .. } => {
                 self.out_of_map_count += 1;
@@ -224,21 +260,18 @@ impl<M: FluxModel> Model<M> {
                 self.inverse_failure_count += 1;
                 Vector2::zeros()
             }
-        };
-        self.i_last_a = i;
-        i
+        }
     }
 
     /// The RSM current for `psi_dq_wb` without touching the warm start or the counters
     /// (for observers: observing a run does not change it).
     pub fn rsm_current_peek_a(&self, psi_dq_wb: &Vector2<f64>) -> Vector2<f64> {
-        let (result, _) = self.flux_map.inverse_with_jacobian(
+        match self.flux_map.inverse(
             psi_dq_wb,
-            &self.i_last_a,
+            &self.i_guess_a,
             &self.current_box,
             &self.inverse_settings,
-        );
-        match result {
+        ) {
             FluxInverse::Converged { i_dq_a, .. }
             | FluxInverse::Unreachable { i_dq_a, .. }
             | FluxInverse::NotConverged { i_dq_a, .. } => i_dq_a,
@@ -247,16 +280,19 @@ impl<M: FluxModel> Model<M> {
     }
 
     /// Re-bases the angle caches at `theta_m_rad` (once per period keeps the polynomial
-    /// offsets small).
+    /// offsets small and resets the step chain's rounding).
     pub fn rebase_angles(&mut self, theta_m_rad: f64) {
         self.rsm_angle.rebase(self.rsm_pole_pairs * theta_m_rad);
         self.pmsm_angle.rebase(self.pmsm.pole_pairs * theta_m_rad);
     }
 
-    /// Current, torques and the RSM rotation at state `x`.
-    pub fn outputs(&mut self, x: &Dynamic) -> Outputs {
+    /// Current, torques and the RSM rotation at state `x`, without touching any cache (the
+    /// inverse's warm start, the angle cache): reading the state never changes the
+    /// simulation. The rotation is `sin_cos` of the angle (the cache's base values at
+    /// the base angle, the same bits).
+    pub fn outputs_peek(&self, x: &Dynamic) -> Outputs {
         let psi = Vector2::new(x[idx::PSI_D], x[idx::PSI_Q]);
-        let i = self.rsm_current_a(&psi);
+        let i = self.rsm_current_peek_a(&psi);
         let i_pmsm = Vector2::new(x[idx::I_PMSM_D], x[idx::I_PMSM_Q]);
         Outputs {
             i_rsm_dq_a: i,
@@ -264,126 +300,183 @@ impl<M: FluxModel> Model<M> {
             torque_pmsm_nm: self.pmsm.torque_nm(&i_pmsm),
             rsm_rotation: rotation(
                 self.rsm_angle
-                    .cos_sin_in_step(self.rsm_pole_pairs * x[idx::THETA_M]),
+                    .cos_sin_exact(self.rsm_pole_pairs * x[idx::THETA_M]),
             ),
         }
     }
 
-    /// As [`Model::outputs`] without touching any cache (the inverse's warm start, the angle
-    /// cache): reading the state never changes the simulation.
-    pub fn outputs_peek(&self, x: &Dynamic) -> Outputs {
-        let psi = Vector2::new(x[idx::PSI_D], x[idx::PSI_Q]);
-        let i = self.rsm_current_peek_a(&psi);
-        let i_pmsm = Vector2::new(x[idx::I_PMSM_D], x[idx::I_PMSM_Q]);
-        let (sin, cos) = (self.rsm_pole_pairs * x[idx::THETA_M]).sin_cos();
-        Outputs {
-            i_rsm_dq_a: i,
-            torque_rsm_nm: rsm_machine::torque_nm(self.rsm_pole_pairs, &i, &psi),
-            torque_pmsm_nm: self.pmsm.torque_nm(&i_pmsm),
-            rsm_rotation: rotation((cos, sin)),
-        }
-    }
-
     /// `dx/dt` at the state with dynamic part `x` under `drive` (the quadratures do not
-    /// enter the right-hand side).
-    pub fn derivative(&mut self, x: &Dynamic, drive: &Drive) -> State {
+    /// enter the right-hand side), with the inverters' vectors of the step's `frame`.
+    #[inline(always)]
+    fn derivative(&mut self, x: &Dynamic, drive: &Drive, frame: &StepFrame) -> Rates {
         let theta = x[idx::THETA_M];
-        let held = matches!(drive.shaft, ShaftDrive::Held(_));
-        let omega = match drive.shaft {
-            ShaftDrive::Held(omega) => omega,
-            ShaftDrive::Free => x[idx::OMEGA_M],
+        let (omega, free) = match drive.shaft {
+            ShaftDrive::Held(omega) => (omega, false),
+            ShaftDrive::Free => (x[idx::OMEGA_M], true),
         };
         let u_dc = x[idx::U_DC];
-        let out = self.outputs(x);
         let psi = Vector2::new(x[idx::PSI_D], x[idx::PSI_Q]);
-        let i = out.i_rsm_dq_a;
+        let i = self.rsm_current_a(&psi);
 
-        // RSM (eq. 3 with v = 0, voltage by eq. 13).
+        // RSM (eq. 3 with v = 0, voltage by eq. 13, torque by eq. 2).
         let (u_dq, i_dc_rsm) = match drive.rsm {
             RsmSource::Legs(leg_ab) => {
-                let leg_dq = out.rsm_rotation.inverse_transform_vector(&leg_ab);
+                let leg_dq = self.rsm_angle.rotor_frame_in_step(
+                    self.rsm_pole_pairs * theta,
+                    &leg_ab,
+                    &frame.rsm_leg_dq_per_v,
+                );
                 (leg_dq * u_dc, 1.5 * leg_dq.dot(&i))
             }
             RsmSource::DirectDq(u_dq) => (u_dq, 0.0),
         };
         let omega_el = self.rsm_pole_pairs * omega;
         let j_psi = Vector2::new(-psi.y, psi.x);
-        let dpsi = u_dq - self.rsm_resistance_ohm * i - omega_el * j_psi;
+        let dpsi_without_r = u_dq - omega_el * j_psi;
+        let dpsi = dpsi_without_r - self.rsm_resistance_ohm * i;
+        let torque_rsm = rsm_machine::torque_nm(self.rsm_pole_pairs, &i, &psi);
 
         // Load machine (off with the ideal speed source).
         let i_pmsm = Vector2::new(x[idx::I_PMSM_D], x[idx::I_PMSM_Q]);
-        let (di_pmsm, i_dc_pmsm) = if held {
-            (Vector2::zeros(), 0.0)
-        } else {
-            let rot = rotation(
-                self.pmsm_angle
-                    .cos_sin_in_step(self.pmsm.pole_pairs * theta),
+        let (di_pmsm, i_dc_pmsm, torque_pmsm, p_pmsm_copper) = if free {
+            let leg_dq = self.pmsm_angle.rotor_frame_in_step(
+                self.pmsm.pole_pairs * theta,
+                &drive.pmsm_leg_ab_per_v,
+                &frame.pmsm_leg_dq_per_v,
             );
-            let leg_dq = rot.inverse_transform_vector(&drive.pmsm_leg_ab_per_v);
-            let u = leg_dq * u_dc;
-            let di = self
-                .pmsm
-                .current_derivative_a_s(&i_pmsm, &u, self.pmsm.pole_pairs * omega);
-            (di, 1.5 * leg_dq.dot(&i_pmsm))
+            let di = self.pmsm.current_derivative_a_s(
+                &i_pmsm,
+                &(leg_dq * u_dc),
+                self.pmsm.pole_pairs * omega,
+                self.pmsm_inverse_inductance_per_h,
+            );
+            (
+                di,
+                1.5 * leg_dq.dot(&i_pmsm),
+                self.pmsm.torque_nm(&i_pmsm),
+                1.5 * self.pmsm.stator_resistance_ohm * i_pmsm.norm_squared(),
+            )
+        } else {
+            (Vector2::zeros(), 0.0, 0.0, 0.0)
         };
-        let torque_pmsm = if held { 0.0 } else { out.torque_pmsm_nm };
 
         // Shaft.
         let torque_friction = self.shaft.friction_torque_nm(omega);
-        let domega = if held {
-            0.0
+        let domega = if free {
+            (torque_rsm + torque_pmsm + torque_friction) * self.inverse_inertia_per_kg_m2
         } else {
-            (out.torque_rsm_nm + torque_pmsm + torque_friction) * self.inverse_inertia_per_kg_m2
+            0.0
         };
 
         // DC link.
-        let i_load = i_dc_rsm + i_dc_pmsm;
         let (du_dc, p_supply) =
-            dc_link::voltage_derivative_and_supply_power(&self.dc_link, u_dc, i_load);
+            dc_link::voltage_derivative_and_supply_power(&self.dc_link, u_dc, i_dc_rsm + i_dc_pmsm);
 
-        let mut dx = State::zeros();
-        dx[idx::PSI_D] = dpsi.x;
-        dx[idx::PSI_Q] = dpsi.y;
-        dx[idx::I_PMSM_D] = di_pmsm.x;
-        dx[idx::I_PMSM_Q] = di_pmsm.y;
-        dx[idx::OMEGA_M] = domega;
-        dx[idx::THETA_M] = omega;
-        dx[idx::U_DC] = du_dc;
-        dx[idx::E_SUPPLY] = p_supply;
-        dx[idx::E_RSM_DC] = u_dc * i_dc_rsm;
-        dx[idx::E_RSM_COPPER] = 1.5 * self.rsm_resistance_ohm * i.norm_squared();
-        dx[idx::W_RSM_MECH] = out.torque_rsm_nm * omega;
-        dx[idx::E_PMSM_DC] = u_dc * i_dc_pmsm;
-        dx[idx::E_PMSM_COPPER] = if held {
-            0.0
-        } else {
-            1.5 * self.pmsm.stator_resistance_ohm * i_pmsm.norm_squared()
-        };
-        dx[idx::W_PMSM_MECH] = torque_pmsm * omega;
-        dx[idx::W_FRICTION] = torque_friction * omega;
-        dx[idx::U_D_INTEGRAL] = u_dq.x;
-        dx[idx::U_Q_INTEGRAL] = u_dq.y;
-        dx
+        Rates {
+            // In the order of `idx`.
+            dx: State::from([
+                dpsi.x,
+                dpsi.y,
+                di_pmsm.x,
+                di_pmsm.y,
+                domega,
+                omega,
+                du_dc,
+                p_supply,
+                u_dc * i_dc_rsm,
+                1.5 * self.rsm_resistance_ohm * i.norm_squared(),
+                torque_rsm * omega,
+                u_dc * i_dc_pmsm,
+                p_pmsm_copper,
+                torque_pmsm * omega,
+                torque_friction * omega,
+                u_dq.x,
+                u_dq.y,
+            ]),
+            i_rsm_dq_a: i,
+            dpsi_without_r,
+        }
     }
 
-    /// One classical RK4 step of length `h`. The stage states are formed for the dynamic
-    /// components only (the quadratures' stage values are never read); every component's
-    /// result is the full RK4 combination. The stages' rotations rotate the step's start
-    /// angle ([`AngleCache::begin_step`]).
-    pub fn rk4_step(&mut self, x: &State, h: f64, drive: &Drive) -> State {
+    /// The dynamic part of the stage state `x0 + a k` for the stage rates `k` (`a` = the
+    /// tableau entry times the step). The flux is formed as `(ψ0 + a w) - (a R_s) i` with
+    /// `w = dψ/dt + R_s i` ([`Rates::dpsi_without_r`]): the same stage value (to
+    /// rounding), with one product and one difference between one stage's current and the
+    /// next stage's flux, the dependency chain through the stages.
+    #[inline(always)]
+    fn stage_state(&self, x0: &Dynamic, k: &Rates, a: f64) -> Dynamic {
+        let mut x = x0 + dynamic(&k.dx) * a;
+        let psi0 = Vector2::new(x0[idx::PSI_D], x0[idx::PSI_Q]);
+        let psi = (psi0 + k.dpsi_without_r * a) - k.i_rsm_dq_a * (a * self.rsm_resistance_ohm);
+        x[idx::PSI_D] = psi.x;
+        x[idx::PSI_Q] = psi.y;
+        x
+    }
+
+    /// Starts a step at state `x`: the step's start angles ([`AngleCache::begin_step`], only
+    /// for the machines whose inverter is modelled) and the inverters' vectors there.
+    #[inline(always)]
+    fn begin_step(&mut self, x: &State, drive: &Drive) -> StepFrame {
         let theta = x[idx::THETA_M];
-        self.rsm_angle.begin_step(self.rsm_pole_pairs * theta);
-        self.pmsm_angle.begin_step(self.pmsm.pole_pairs * theta);
-        let x_dyn = dynamic(x);
-        let k1 = self.derivative(&x_dyn, drive);
-        let k2 = self.derivative(&(x_dyn + dynamic(&k1) * (0.5 * h)), drive);
-        let k3 = self.derivative(&(x_dyn + dynamic(&k2) * (0.5 * h)), drive);
-        let k4 = self.derivative(&(x_dyn + dynamic(&k3) * h), drive);
-        x + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0)
+        let rsm_leg_dq_per_v = match drive.rsm {
+            RsmSource::Legs(leg_ab) => {
+                self.rsm_angle.begin_step(self.rsm_pole_pairs * theta);
+                self.rsm_angle.rotor_frame_at_step(&leg_ab)
+            }
+            RsmSource::DirectDq(_) => Vector2::zeros(),
+        };
+        let pmsm_leg_dq_per_v = match drive.shaft {
+            ShaftDrive::Free => {
+                self.pmsm_angle.begin_step(self.pmsm.pole_pairs * theta);
+                self.pmsm_angle
+                    .rotor_frame_at_step(&drive.pmsm_leg_ab_per_v)
+            }
+            ShaftDrive::Held(_) => Vector2::zeros(),
+        };
+        StepFrame {
+            rsm_leg_dq_per_v,
+            pmsm_leg_dq_per_v,
+        }
+    }
+
+    /// The first stage of a step, at its start `x0`; its current is the warm start of the
+    /// step's later stages and of the next step's first.
+    #[inline(always)]
+    fn first_stage(&mut self, x0: &Dynamic, drive: &Drive, frame: &StepFrame) -> Rates {
+        let k1 = self.derivative(x0, drive, frame);
+        self.i_guess_a = k1.i_rsm_dq_a;
+        k1
+    }
+
+    /// One Bogacki-Shampine step of length `h` (third order, Simulink's `ode3`): stages at
+    /// `0, h/2, 3h/4`, `x + h (2 k1 + 3 k2 + 4 k3) / 9`. Stage states are formed for the
+    /// dynamic components only (the quadratures' stage values are never read).
+    #[inline(always)]
+    fn bogacki_shampine_step(&mut self, x: &mut State, h: f64, drive: &Drive) {
+        let frame = self.begin_step(x, drive);
+        let x0 = dynamic(x);
+        let k1 = self.first_stage(&x0, drive, &frame);
+        let k2 = self.derivative(&self.stage_state(&x0, &k1, 0.5 * h), drive, &frame);
+        let k3 = self.derivative(&self.stage_state(&x0, &k2, 0.75 * h), drive, &frame);
+        *x += (k1.dx * 2.0 + k2.dx * 3.0 + k3.dx * 4.0) * (h / 9.0);
+    }
+
+    /// One classical RK4 step of length `h`: `x + h (k1 + 2 k2 + 2 k3 + k4) / 6`, stage
+    /// states for the dynamic components only.
+    #[inline(always)]
+    fn rk4_step(&mut self, x: &mut State, h: f64, drive: &Drive) {
+        let frame = self.begin_step(x, drive);
+        let x0 = dynamic(x);
+        let k1 = self.first_stage(&x0, drive, &frame);
+        let k2 = self.derivative(&self.stage_state(&x0, &k1, 0.5 * h), drive, &frame);
+        let k3 = self.derivative(&self.stage_state(&x0, &k2, 0.5 * h), drive, &frame);
+        let k4 = self.derivative(&self.stage_state(&x0, &k3, h), drive, &frame);
+        *x += (k1.dx + (k2.dx + k3.dx) * 2.0 + k4.dx) * (h / 6.0);
     }
 
     /// Integrates `duration_s` under a constant `drive` in equal steps of at most
-    /// `max_step_s`, calling `observer(self, t_offset_s, &x)` after every step.
+    /// `max_step_s` with the configured integrator, calling `observer(self, t_offset_s, &x)`
+    /// after every step.
     pub fn advance<F: FnMut(&Self, f64, &State)>(
         &mut self,
         x: &mut State,
@@ -401,9 +494,19 @@ impl<M: FluxModel> Model<M> {
         let ratio = duration_s / self.max_step_s;
         let steps = (ratio * (1.0 - 1e-12)).ceil().max(1.0) as u64;
         let h = duration_s / steps as f64;
-        for n in 1..=steps {
-            *x = self.rk4_step(x, h, drive);
-            observer(self, h * n as f64, x);
+        match self.integrator {
+            Integrator::BogackiShampine => {
+                for n in 1..=steps {
+                    self.bogacki_shampine_step(x, h, drive);
+                    observer(self, h * n as f64, x);
+                }
+            }
+            Integrator::Rk4 => {
+                for n in 1..=steps {
+                    self.rk4_step(x, h, drive);
+                    observer(self, h * n as f64, x);
+                }
+            }
         }
     }
 }

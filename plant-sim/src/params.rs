@@ -2,7 +2,8 @@
 //! machine data file, and checked.
 
 use rsm_config::{
-    Config, DcLinkConfig, FluxInterpolation, LoadMachineConfig, SensorsConfig, StartMode, VsiModel,
+    Config, DcLinkConfig, FluxInterpolation, Integrator, LoadMachineConfig, SensorsConfig,
+    StartMode, VsiModel,
 };
 use rsm_machine::fem::{FemFluxMap, Interpolation, MachineData};
 use rsm_machine::flux_model::CurrentBox;
@@ -29,6 +30,8 @@ pub struct PlantParams {
     pub rate_hz: f64,
     /// Largest integration step in s (`plant.internal_step_s`, 1e-5).
     pub internal_step_s: f64,
+    /// Runge-Kutta method of each step (`plant.integrator`, Bogacki-Shampine).
+    pub integrator: Integrator,
     /// Inverter model of the RSM.
     pub vsi: VsiModel,
     /// Dead time of the RSM inverter in s (switching model only).
@@ -116,6 +119,7 @@ impl PlantParams {
         let params = Self {
             rate_hz: config.run.rate_hz,
             internal_step_s: plant.internal_step_s,
+            integrator: plant.integrator,
             vsi: plant.vsi,
             dead_time_s: plant.dead_time_s,
             rsm_pole_pairs: f64::from(machine.rsm.pole_pairs),

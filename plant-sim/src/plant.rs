@@ -44,7 +44,7 @@ use rsm_machine::FluxModel;
 use rsm_machine::fem::{FemFluxMap, MachineData};
 
 use crate::error::PlantError;
-use crate::model::{Drive, Model, RsmSource, ShaftDrive, State, dynamic, idx};
+use crate::model::{Drive, Model, Outputs, RsmSource, ShaftDrive, State, dynamic, idx};
 use crate::params::{PlantParams, ShaftMode};
 use crate::pmsm::{PmsmCommand, PmsmController};
 use crate::sensors::{Sensors, wrap_angle_rad};
@@ -123,6 +123,9 @@ pub struct Plant<M: FluxModel = FemFluxMap> {
     sensors: Sensors,
     u_applied_dq_v: Vector2<f64>,
     invalid_actuations: u64,
+    /// The outputs at the current state once computed (at each sampling instant, for the
+    /// measurement, the truth and the torque feed-forward); `None` after the state changed.
+    outputs_now: Option<Outputs>,
 }
 
 /// A constant-level interval boundary of the switching pattern: `(time, leg, level)`.
@@ -184,6 +187,7 @@ impl<M: FluxModel> Plant<M> {
             params.dc_link.clone(),
             params.shaft.clone(),
             params.internal_step_s,
+            params.integrator,
             params.start_angle_rad,
         );
         let pmsm = PmsmController::new(params.pmsm, &params.load_machine, period_s, start_speed);
@@ -205,6 +209,7 @@ impl<M: FluxModel> Plant<M> {
             sensors,
             u_applied_dq_v: Vector2::zeros(),
             invalid_actuations: 0,
+            outputs_now: None,
         })
     }
 
@@ -279,7 +284,7 @@ impl<M: FluxModel> Plant<M> {
 
     /// The measurement of the sensors now (consumes noise; call it once for `m_0`).
     pub fn sample(&mut self) -> Measurement {
-        let out = self.model.outputs_peek(&dynamic(&self.x));
+        let out = self.outputs();
         let i_ab = out.rsm_rotation.transform_vector(&out.i_rsm_dq_a);
         let reading = self.sensors.read(
             &abc_from_alpha_beta(&i_ab),
@@ -299,7 +304,7 @@ impl<M: FluxModel> Plant<M> {
 
     /// The true state now (reading it does not change the simulation).
     pub fn truth(&self) -> PlantTruth {
-        let out = self.model.outputs_peek(&dynamic(&self.x));
+        let out = self.outputs();
         PlantTruth {
             seq: self.k,
             t_s: self.time_s(),
@@ -396,7 +401,6 @@ impl<M: FluxModel> Plant<M> {
             return;
         }
         self.period_started = true;
-        self.model.rebase_angles(self.x[idx::THETA_M]);
         if self.params.shaft_mode == ShaftMode::SpeedSource {
             return;
         }
@@ -405,7 +409,7 @@ impl<M: FluxModel> Plant<M> {
         // The shaft torque sensor reads the RSM air-gap torque (the sensor's share of the
         // inertia neglected); only the torque feed-forward uses it.
         let torque_measured_nm = if self.pmsm.torque_feedforward() {
-            self.model.outputs_peek(&dynamic(&self.x)).torque_rsm_nm
+            self.outputs().torque_rsm_nm
         } else {
             0.0
         };
@@ -428,7 +432,10 @@ impl<M: FluxModel> Plant<M> {
         self.pmsm_next_ab_per_v = next;
     }
 
-    /// Closes period `k` at its end: the period-average applied voltage, the next period.
+    /// Closes period `k` at its end: the period-average applied voltage, the next period,
+    /// the angle caches re-based at the sampling instant (before anything reads the angle
+    /// there) and the outputs at it (for the measurement, the truth and the next period's
+    /// torque feed-forward).
     fn end_period(&mut self) {
         let u_int = Vector2::new(self.x[idx::U_D_INTEGRAL], self.x[idx::U_Q_INTEGRAL]);
         self.u_applied_dq_v = u_int / self.period_s;
@@ -437,6 +444,15 @@ impl<M: FluxModel> Plant<M> {
         self.k += 1;
         self.offset_s = 0.0;
         self.period_started = false;
+        self.model.rebase_angles(self.x[idx::THETA_M]);
+        self.outputs_now = Some(self.model.outputs_peek(&dynamic(&self.x)));
+    }
+
+    /// Current, torques and rotation at the current state (computed once per state;
+    /// reading them does not change the simulation).
+    fn outputs(&self) -> Outputs {
+        self.outputs_now
+            .unwrap_or_else(|| self.model.outputs_peek(&dynamic(&self.x)))
     }
 
     fn drive(&self, rsm: RsmSource, speed_ref_rad_s: f64) -> Drive {
@@ -458,6 +474,7 @@ impl<M: FluxModel> Plant<M> {
         observer: &mut Option<&mut dyn FnMut(&InternalSample)>,
     ) {
         let t0 = self.time_s();
+        self.outputs_now = None;
         match observer {
             None => self
                 .model
@@ -564,7 +581,7 @@ impl<M: FluxModel> Plant<M> {
 
     /// The RSM phase currents now.
     fn phase_currents_a(&self) -> Vector3<f64> {
-        let out = self.model.outputs_peek(&dynamic(&self.x));
+        let out = self.outputs();
         abc_from_alpha_beta(&out.rsm_rotation.transform_vector(&out.i_rsm_dq_a))
     }
 }

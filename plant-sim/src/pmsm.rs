@@ -34,8 +34,9 @@
 //! with its time constant `L / k_p` (0.5 ms with the authors' gains) after the one period
 //! of delay; with that delay the authors' loop overshoots (from 58 N*m at 157 rad/s: about
 //! 15 % once, below 5 % after 2.5 ms at 4 kHz), and while the RSM's short-circuit torque
-//! decelerates the shaft the filtered speed of the feed-forward lags, leaving about 2 N*m
-//! for some ms (below 1 % after 10 ms; `tests/safe_state.rs`). This is regulated zero current, not pulse blocking: blocked pulses would
+//! decelerates the shaft the back-EMF feed-forward, which then takes the sampled speed
+//! instead of the filtered one, lags by the period of delay, leaving up to about 1 N*m for
+//! some ms (below 1 % after 10 ms; `tests/safe_state.rs`). This is regulated zero current, not pulse blocking: blocked pulses would
 //! leave the freewheeling diodes, which this average inverter model does not have, to
 //! force the current to zero (at the scenarios' speeds the line-to-line back-EMF peak,
 //! `√3 n_p ω_m ψ_PM` ≈ 306 V at 157 rad/s, is below the DC link, so the diodes would end
@@ -64,18 +65,21 @@ pub struct PmsmParams {
 
 impl PmsmParams {
     /// `di/dt` in A/s in the rotor frame for current `i_dq_a`, voltage `u_dq_v` and electrical
-    /// speed `omega_el_rad_s`.
+    /// speed `omega_el_rad_s`; `inverse_inductance_per_h` is `1 / stator_inductance_h`
+    /// (the integrator computes it once, keeping the division out of its stages).
     #[inline]
     pub fn current_derivative_a_s(
         &self,
         i_dq_a: &Vector2<f64>,
         u_dq_v: &Vector2<f64>,
         omega_el_rad_s: f64,
+        inverse_inductance_per_h: f64,
     ) -> Vector2<f64> {
         let l = self.stator_inductance_h;
         let psi = Vector2::new(l * i_dq_a.x + self.pm_flux_wb, l * i_dq_a.y);
         let j_psi = Vector2::new(-psi.y, psi.x);
-        (u_dq_v - self.stator_resistance_ohm * i_dq_a - omega_el_rad_s * j_psi) / l
+        (u_dq_v - self.stator_resistance_ohm * i_dq_a - omega_el_rad_s * j_psi)
+            * inverse_inductance_per_h
     }
 
     /// Electromagnetic torque in N*m: `3/2 n_p (ψ_d i_q - ψ_q i_d) = 3/2 n_p ψ_PM i_q`.
@@ -277,7 +281,15 @@ impl PmsmController {
         let error = i_ref - i_dq_a;
         let l = self.machine.stator_inductance_h;
         let limit = self.feedforward_limit_v;
-        let u_ff = (omega_el_hat
+        // The back-EMF feed-forward's speed: the filtered one (the authors'), or with the
+        // torque off the speed as sampled, so that the filters' lag while the shaft
+        // decelerates leaves no torque (the loop only has to hold zero current).
+        let omega_el_feedforward = if self.torque_enabled {
+            omega_el_hat
+        } else {
+            n_p * omega_m_rad_s
+        };
+        let u_ff = (omega_el_feedforward
             * Vector2::new(-l * i_dq_a.y, self.machine.pm_flux_wb + l * i_dq_a.x))
         .map(|u| u.clamp(-limit, limit));
         let u_total = u_ff

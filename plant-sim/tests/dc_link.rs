@@ -1,38 +1,74 @@
 //! DC link (issue 3 item 3): the capacitor charges through the supply resistance as
 //! `U_s - (U_s - u_0) exp(-t/RC)`, the diode blocks reverse current, a torque step of the
 //! RSM produces a visible sag that recovers to the level the supply resistance gives for
-//! the remaining net load, and with `ideal = true` the voltage is exactly constant.
+//! the power the supply delivers, and with `ideal = true` the voltage is exactly constant.
 
 mod common;
 
 use nalgebra::Vector2;
-use rsm_config::{StartMode, VsiModel};
+use rsm_config::{Integrator, StartMode, VsiModel};
 use rsm_plant::{Plant, ShaftMode};
+
+/// The stability polynomial `R(z)` of an explicit Runge-Kutta method of order `p` with
+/// `p` stages (`p <= 4`; Bogacki-Shampine: 3, RK4: 4): one step of `y' = y/τ`, `z = h/τ`,
+/// multiplies `y` by the Taylor polynomial of `exp(z)` to degree `p`.
+fn stability_polynomial(z: f64, order: i32) -> f64 {
+    (0..=order)
+        .fold((0.0, 1.0), |(sum, term), k| {
+            (sum + term, term * z / f64::from(k + 1))
+        })
+        .0
+}
 
 #[test]
 fn capacitor_charges_with_time_constant_rc_and_the_diode_blocks() {
+    for (integrator, order) in [(Integrator::BogackiShampine, 3), (Integrator::Rk4, 4)] {
+        let (mut config, machine) = common::default_setup();
+        config.plant.integrator = integrator;
+        config.plant.dc_link.ideal = false;
+        config.plant.dc_link.initial_voltage_v = 500.0;
+        let (u_s, r, c) = (
+            config.plant.dc_link.supply_voltage_v,
+            config.plant.dc_link.source_resistance_ohm,
+            config.plant.dc_link.capacitance_f,
+        );
+        let h = config.plant.internal_step_s;
+        let z = -h / (r * c);
+        // The method's local error per step is |exp(z) - R(z)| < |z|^(p+1) / (p+1)! (the
+        // first omitted Taylor term, alternating series), relative to U_s - u.
+        let local_error = z.abs().powi(order + 1) / (1..=order + 1).map(f64::from).product::<f64>();
+        // No load: standstill, ideal speed source at zero speed, zero voltage vector: the
+        // link is the linear ODE C du/dt = (U_s - u) / R.
+        let mut plant = Plant::with_shaft_mode(&config, &machine, 0.0, ShaftMode::SpeedSource)
+            .expect("plant builds");
+        let mut worst_exact: f64 = 0.0;
+        for _ in 0..40 {
+            let (m, truth) = plant.step(&common::zero_actuation(), 0.0);
+            // The integrator's exact discrete solution: R(z)^steps.
+            let steps = (truth.t_s / h).round() as i32;
+            let discrete = u_s - (u_s - 500.0) * stability_polynomial(z, order).powi(steps);
+            assert!(
+                (truth.u_dc_v - discrete).abs() < 1e-9,
+                "{integrator:?} t = {}: {} V vs the discrete solution {discrete} V",
+                truth.t_s,
+                truth.u_dc_v
+            );
+            // Against the exact solution: at most the local errors summed.
+            let exact = u_s - (u_s - 500.0) * (-truth.t_s / (r * c)).exp();
+            let bound = f64::from(steps) * local_error * (u_s - 500.0);
+            assert!(
+                (truth.u_dc_v - exact).abs() < bound,
+                "{integrator:?} t = {}: {} V vs {exact} V (bound {bound} V)",
+                truth.t_s,
+                truth.u_dc_v
+            );
+            worst_exact = worst_exact.max((truth.u_dc_v - exact).abs());
+            assert_eq!(m.u_dc_v, truth.u_dc_v);
+        }
+        println!("{integrator:?}: largest deviation from exp(-t/RC) {worst_exact:.3e} V");
+    }
     let (mut config, machine) = common::default_setup();
     config.plant.dc_link.ideal = false;
-    config.plant.dc_link.initial_voltage_v = 500.0;
-    let (u_s, r, c) = (
-        config.plant.dc_link.supply_voltage_v,
-        config.plant.dc_link.source_resistance_ohm,
-        config.plant.dc_link.capacitance_f,
-    );
-    // No load: standstill, ideal speed source at zero speed, zero voltage vector.
-    let mut plant = Plant::with_shaft_mode(&config, &machine, 0.0, ShaftMode::SpeedSource)
-        .expect("plant builds");
-    for _ in 0..40 {
-        let (m, truth) = plant.step(&common::zero_actuation(), 0.0);
-        let expected = u_s - (u_s - 500.0) * (-truth.t_s / (r * c)).exp();
-        assert!(
-            (truth.u_dc_v - expected).abs() < 1e-6,
-            "t = {}: {} V vs {expected} V",
-            truth.t_s,
-            truth.u_dc_v
-        );
-        assert_eq!(m.u_dc_v, truth.u_dc_v);
-    }
     // Above the supply voltage nothing discharges the link.
     config.plant.dc_link.initial_voltage_v = 600.0;
     let mut plant = Plant::with_shaft_mode(&config, &machine, 0.0, ShaftMode::SpeedSource)
@@ -44,8 +80,8 @@ fn capacitor_charges_with_time_constant_rc_and_the_diode_blocks() {
 }
 
 /// The torque-step run: 20 ms at zero torque, then 58 N*m. Returns (t, true u_dc,
-/// measured u_dc) per period, the net DC power (both inverters) over the last 10 ms in W
-/// and the time-mean DC-link voltage over the same window.
+/// measured u_dc) per period, the power the supply delivers over the last 10 ms in W and
+/// the time-mean DC-link voltage over the same window.
 fn torque_step(ideal: bool, vsi: VsiModel) -> (Vec<(f64, f64, f64)>, f64, f64) {
     let (mut config, machine) = common::default_setup();
     config.plant.dc_link.ideal = ideal;
@@ -79,15 +115,13 @@ fn torque_step(ideal: bool, vsi: VsiModel) -> (Vec<(f64, f64, f64)>, f64, f64) {
         pending = tracker.actuation(&truth, &i_ref);
         trace.push((truth.t_s, truth.u_dc_v, m.u_dc_v));
         if k == periods - 41 {
-            let e = plant.energy();
-            window_start = (truth.t_s, e.rsm_dc_j + e.pmsm_dc_j);
+            window_start = (truth.t_s, plant.energy().supply_j);
         }
     }
-    let e = plant.energy();
     let t_end = plant.time_s();
     let window_s = t_end - window_start.0;
-    let net_power_w = (e.rsm_dc_j + e.pmsm_dc_j - window_start.1) / window_s;
-    (trace, net_power_w, u_integral / window_s)
+    let supply_power_w = (plant.energy().supply_j - window_start.1) / window_s;
+    (trace, supply_power_w, u_integral / window_s)
 }
 
 #[test]
@@ -98,19 +132,21 @@ fn torque_step_sags_and_recovers_consistently_with_r() {
         config.plant.dc_link.source_resistance_ohm,
     );
     for vsi in [VsiModel::Average, VsiModel::Switching] {
-        let (trace, net_power_w, u_end) = torque_step(false, vsi);
+        let (trace, supply_power_w, u_end) = torque_step(false, vsi);
         let (t_min, u_min) =
             trace.iter().fold(
                 (0.0, f64::INFINITY),
                 |acc, &(t, u, _)| if u < acc.1 { (t, u) } else { acc },
             );
-        // Steady state over the window: u = U_s - R P / u, i.e. u = (U_s + sqrt(U_s^2 - 4 R P))/2
-        // (u ripples by less than 0.1 V within a period, so mean(u i_s) = mean(u) mean(i_s)
-        // to about 1e-5 relative).
-        let u_expected = 0.5 * (u_s + (u_s * u_s - 4.0 * r * net_power_w).sqrt());
+        // The supply delivers P = mean(u (U_s - u) / R) = u (U_s - u) / R for the mean u, i.e.
+        // u = (U_s + sqrt(U_s^2 - 4 R P)) / 2 (u varies by less than 0.05 V over the window,
+        // so the variance term var(u) / R is below 1e-2 W: 1e-5 V). The supply's power, not
+        // the inverters' net load: the switching model's link keeps a beat of some 10 mV
+        // (5 ms), so over 10 ms the capacitor's energy changes by about 1 J/s.
+        let u_expected = 0.5 * (u_s + (u_s * u_s - 4.0 * r * supply_power_w).sqrt());
         println!(
             "{vsi:?}: sag to {u_min:.2} V at t = {t_min:.4} s (step at 0.02 s), final (10 ms mean) {u_end:.4} V \
-             with net load {net_power_w:.1} W (expected {u_expected:.4} V)"
+             with the supply delivering {supply_power_w:.1} W (expected {u_expected:.4} V)"
         );
         assert!(u_min < u_s - 5.0, "visible sag: {u_min} V");
         assert!(

@@ -1,10 +1,11 @@
 //! Same input, same bits: two runs of the switching model with dead time, sensor noise,
 //! friction, the non-ideal DC link and the torque feed-forward give identical measurements
-//! and truth; seeded sensor noise repeats bit for bit and different seeds differ.
+//! and truth, with either integrator; seeded sensor noise repeats bit for bit and
+//! different seeds differ.
 
 mod common;
 
-use rsm_config::{Config, StartMode, VsiModel};
+use rsm_config::{Config, Integrator, StartMode, VsiModel};
 use rsm_ipc::{Measurement, PlantTruth};
 use rsm_machine::fem::MachineData;
 use rsm_plant::Plant;
@@ -61,10 +62,20 @@ fn bits(m: &Measurement) -> Vec<u64> {
 
 #[test]
 fn two_runs_give_the_same_bits() {
-    let (config, machine) = noisy_config();
-    let a = run(&config, &machine, 300);
-    let b = run(&config, &machine, 300);
-    for ((ma, ta), (mb, tb)) in a.iter().zip(&b) {
+    let mut last_psi = Vec::new();
+    for integrator in [Integrator::BogackiShampine, Integrator::Rk4] {
+        let (mut config, machine) = noisy_config();
+        config.plant.integrator = integrator;
+        let a = run(&config, &machine, 300);
+        assert_same_bits(&a, &run(&config, &machine, 300));
+        last_psi.extend(a.last().map(|(_, truth)| truth.psi_dq_wb));
+    }
+    // The setting takes effect: the integrators differ in the last bits.
+    assert_ne!(last_psi[0], last_psi[1]);
+}
+
+fn assert_same_bits(a: &[(Measurement, PlantTruth)], b: &[(Measurement, PlantTruth)]) {
+    for ((ma, ta), (mb, tb)) in a.iter().zip(b) {
         assert_eq!(bits(ma), bits(mb));
         assert_eq!(format!("{ta:?}"), format!("{tb:?}"));
         assert_eq!(

@@ -1,7 +1,7 @@
 //! Power balance over a transient (issue 3): the energy the DC link delivers to the RSM
 //! inverter equals the RSM copper losses plus its mechanical work plus the change of the
 //! magnetic energy, to integration accuracy; likewise for the DC-link capacitor, the shaft
-//! and the load machine.
+//! and the load machine; for both integrators (`plant.integrator`).
 //!
 //! The magnetic energy of the nonlinear map is path dependent in general (the bilinear
 //! interpolation of the FEM table is not exactly a gradient field), so it is computed as
@@ -9,11 +9,23 @@
 //! rule over the internal steps, independently of the plant's power meters (which
 //! integrate `3/2 u . i`, `3/2 R |i|^2` and `m ω` with the state). The trapezoidal rule is
 //! second order, so the residual must shrink by about 16 when the step is divided by 4.
+//!
+//! The other balances compare state functions (`C u^2 / 2`, `J ω^2 / 2`, `3/4 L |i|^2`)
+//! with the meters, both from the integrator: the residual is its global error, of the
+//! method's order `p`. The tolerance is `(ω_el h)^p` of the energy throughput, `ω_el h` the
+//! angle the load machine's rotor frame turns per step (4.7 mrad per 10 us at 157 rad/s:
+//! its stator voltage rotates by it within a step, the fastest input variation the
+//! integrator resolves): `1.0e-7` of it for Bogacki-Shampine, `4.9e-10` for RK4 (an error
+//! of a lower order, e.g. a first-order meter, exceeds it by orders of magnitude). The load
+//! machine's balance (linear, no kinks) also shows the order itself: with the average
+//! inverter (each period one interval, so the steps halve exactly; the switching model
+//! splits its intervals into whole numbers of steps) halving the step divides its
+//! residual by `2^p`.
 
 mod common;
 
 use nalgebra::Vector2;
-use rsm_config::{StartMode, VsiModel};
+use rsm_config::{Integrator, StartMode, VsiModel};
 use rsm_plant::{EnergyMeters, Plant};
 
 struct Balance {
@@ -32,9 +44,10 @@ struct Balance {
     u_dc_min_v: f64,
 }
 
-fn transient(vsi: VsiModel, internal_step_s: f64) -> Balance {
+fn transient(vsi: VsiModel, integrator: Integrator, internal_step_s: f64) -> Balance {
     let (mut config, machine) = common::default_setup();
     config.plant.vsi = vsi;
+    config.plant.integrator = integrator;
     config.plant.internal_step_s = internal_step_s;
     config.plant.start.mode = StartMode::AtSpeed;
     config.plant.dc_link.ideal = false;
@@ -95,41 +108,57 @@ fn transient(vsi: VsiModel, internal_step_s: f64) -> Balance {
 
 #[test]
 fn energy_is_conserved_over_a_torque_transient() {
+    // The load machine's rotor frame turns at n_p ω_m.
+    let pmsm_pole_pairs = f64::from(common::default_setup().1.pmsm_load_machine.pole_pairs);
     for vsi in [VsiModel::Average, VsiModel::Switching] {
-        let coarse = transient(vsi, 1e-5);
-        let fine = transient(vsi, 2.5e-6);
-        let e = coarse.energy;
-        println!(
-            "{vsi:?}: RSM dc {:.4} J = copper {:.4} + mech {:.4} + W_mag {:.6} J; \
-             residual {:.3e} J (h = 10 us), {:.3e} J (h = 2.5 us); DC-link {:.3e} J, shaft {:.3e} J, \
-             PMSM {:.3e} J; u_dc min {:.2} V",
-            e.rsm_dc_j,
-            e.rsm_copper_j,
-            e.rsm_mechanical_j,
-            coarse.w_mag_j,
-            coarse.rsm_residual_j,
-            fine.rsm_residual_j,
-            coarse.dc_residual_j,
-            coarse.shaft_residual_j,
-            coarse.pmsm_residual_j,
-            coarse.u_dc_min_v,
-        );
-        assert!(e.rsm_mechanical_j > 100.0 && coarse.w_mag_j > 1.0);
-        // The trapezoidal path integral: second order in the step.
-        assert!(coarse.rsm_residual_j.abs() < 1e-4 * coarse.rsm_scale_j);
-        assert!(fine.rsm_residual_j.abs() < coarse.rsm_residual_j.abs() / 8.0);
-        // State functions against RK4 meters: fourth order, limited by the kinks of the
-        // bilinear map, the diode and the friction table.
-        let scale = e.supply_j.abs() + e.rsm_dc_j.abs() + e.pmsm_dc_j.abs();
-        for residual in [
-            coarse.dc_residual_j,
-            coarse.shaft_residual_j,
-            coarse.pmsm_residual_j,
-        ] {
-            assert!(
-                residual.abs() < 1e-7 * scale,
-                "{vsi:?}: residual {residual} J of {scale} J"
+        for (integrator, order) in [(Integrator::BogackiShampine, 3), (Integrator::Rk4, 4)] {
+            let coarse = transient(vsi, integrator, 1e-5);
+            let half = transient(vsi, integrator, 5e-6);
+            let fine = transient(vsi, integrator, 2.5e-6);
+            let e = coarse.energy;
+            println!(
+                "{vsi:?}, {integrator:?}: RSM dc {:.4} J = copper {:.4} + mech {:.4} + W_mag {:.6} J; \
+                 residual {:.3e} J (h = 10 us), {:.3e} J (h = 2.5 us); DC-link {:.3e} J, shaft {:.3e} J, \
+                 PMSM {:.3e} J (h = 10 us), PMSM {:.3e} J (h = 5 us); u_dc min {:.2} V",
+                e.rsm_dc_j,
+                e.rsm_copper_j,
+                e.rsm_mechanical_j,
+                coarse.w_mag_j,
+                coarse.rsm_residual_j,
+                fine.rsm_residual_j,
+                coarse.dc_residual_j,
+                coarse.shaft_residual_j,
+                coarse.pmsm_residual_j,
+                half.pmsm_residual_j,
+                coarse.u_dc_min_v,
             );
+            assert!(e.rsm_mechanical_j > 100.0 && coarse.w_mag_j > 1.0);
+            // The trapezoidal path integral: second order in the step.
+            assert!(coarse.rsm_residual_j.abs() < 1e-4 * coarse.rsm_scale_j);
+            assert!(fine.rsm_residual_j.abs() < coarse.rsm_residual_j.abs() / 8.0);
+            // State functions against the meters: the integrator's global error, order p.
+            let scale = e.supply_j.abs() + e.rsm_dc_j.abs() + e.pmsm_dc_j.abs();
+            let tolerance = (pmsm_pole_pairs * 157.0 * 1e-5).powi(order) * scale;
+            for (name, residual) in [
+                ("DC link", coarse.dc_residual_j),
+                ("shaft", coarse.shaft_residual_j),
+                ("load machine", coarse.pmsm_residual_j),
+            ] {
+                assert!(
+                    residual.abs() < tolerance,
+                    "{vsi:?}, {integrator:?}: {name} residual {residual} J of {scale} J (tolerance {tolerance} J)"
+                );
+            }
+            let observed = (coarse.pmsm_residual_j / half.pmsm_residual_j).abs().log2();
+            println!("{vsi:?}, {integrator:?}: load-machine balance, observed order {observed:.2}");
+            if vsi == VsiModel::Average {
+                assert!(
+                    (observed - f64::from(order)).abs() < 0.2,
+                    "{integrator:?}: load-machine residual {} -> {} J, observed order {observed}",
+                    coarse.pmsm_residual_j,
+                    half.pmsm_residual_j
+                );
+            }
         }
     }
 }

@@ -2,54 +2,18 @@
 //! state with the RSM on the zero voltage vector): from the paper's 58 N*m operating point
 //! at 157 rad/s the load torque falls below 5 % of it after 10 periods (one period of
 //! delay and about four time constants L / k_p = 0.5 ms of the current loop at 4 kHz) and
-//! stays there, and is below 1 % after 40 periods (10 ms: the residual of about 2 N*m in
-//! between is the feed-forward's filtered speed lagging the shaft, which the RSM's
-//! short-circuit torque decelerates). With the load machine left on, the speed loop still
+//! stays there, and is below 1 % after 40 periods (10 ms: the residual of up to about 1 N*m
+//! in between is the one period of delay of the back-EMF feed-forward's sampled speed while
+//! the RSM's short-circuit torque decelerates the shaft), with and without the torque
+//! feed-forward. With the load machine left on, the speed loop still
 //! holds most of the torque after those 10 periods. Switching it off and stepping
-//! allocates nothing (counting global allocator of this test binary).
+//! allocates nothing (counted on the test's thread by `rsm-alloc-counter`).
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
+use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_config::StartMode;
 use rsm_plant::Plant;
-
-struct CountingAllocator;
-
-thread_local! {
-    /// Allocations of the current thread: the tests of this binary run in parallel, so a
-    /// global count would see the other test's set-up.
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count_allocation() {
-    // `try_with`: a thread being torn down has no counter left to bump.
-    let _ = ALLOCATIONS.try_with(|count| count.set(count.get() + 1));
-}
-
-fn allocations() -> u64 {
-    ALLOCATIONS.with(Cell::get)
-}
-
-// SAFETY: forwards to the system allocator, only counting calls.
-unsafe impl GlobalAlloc for CountingAllocator {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_allocation();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_allocation();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
@@ -60,10 +24,12 @@ const SAFE_PERIODS: usize = 40;
 const SETTLED_PERIODS: usize = 10;
 
 /// A plant at 157 rad/s carrying the paper's 58 N*m for 0.2 s (the flux tracker at the
-/// MTPA current), and the load torque at the end.
-fn loaded_plant() -> (Plant, f64) {
+/// MTPA current), with or without the load machine's torque feed-forward, and the load
+/// torque at the end.
+fn loaded_plant(torque_feedforward: bool) -> (Plant, f64) {
     let (mut config, machine) = common::default_setup();
     config.plant.start.mode = StartMode::AtSpeed;
+    config.plant.load_machine.torque_feedforward = torque_feedforward;
     let mut plant = Plant::new(&config, &machine, SPEED_RAD_S).expect("plant builds");
     let period = plant.period_s();
     let mut tracker = common::FluxTracker::new(&machine, period);
@@ -84,47 +50,57 @@ fn loaded_plant() -> (Plant, f64) {
 fn zero_vector_periods(plant: &mut Plant, load_machine: bool) -> ([f64; SAFE_PERIODS], u64) {
     let zero = common::zero_actuation();
     let mut torques = [0.0; SAFE_PERIODS];
-    let before = allocations();
-    plant.set_load_machine_enabled(load_machine);
-    for torque in &mut torques {
-        let (_, truth) = plant.step(&zero, SPEED_RAD_S);
-        *torque = truth.torque_load_nm;
-    }
-    (torques, allocations() - before)
+    let ((), allocations) = counted(false, || {
+        plant.set_load_machine_enabled(load_machine);
+        for torque in &mut torques {
+            let (_, truth) = plant.step(&zero, SPEED_RAD_S);
+            *torque = truth.torque_load_nm;
+        }
+    });
+    (torques, allocations.count)
 }
 
 #[test]
 fn torque_off_brings_the_load_torque_to_zero_within_a_few_periods() {
-    let (mut plant, loaded_nm) = loaded_plant();
-    assert!(
-        loaded_nm < -50.0,
-        "the load machine carries the 58 N*m: {loaded_nm} N*m"
-    );
-    assert!(plant.load_machine_enabled());
-    let (torques, allocations) = zero_vector_periods(&mut plant, false);
-    assert!(!plant.load_machine_enabled());
-    println!("load torque after the switch, per period: {torques:.3?} N*m");
-    assert_eq!(allocations, 0, "torque off and stepping allocated");
-    for (k, torque) in torques.iter().enumerate().skip(SETTLED_PERIODS - 1) {
+    // With and without the torque feed-forward (the state at the switch differs: the
+    // authors' loop alone carries the torque with the speed above the reference).
+    for torque_feedforward in [true, false] {
+        let (mut plant, loaded_nm) = loaded_plant(torque_feedforward);
         assert!(
-            torque.abs() < 0.05 * loaded_nm.abs(),
-            "load torque {torque} N*m after {} periods (from {loaded_nm} N*m)",
-            k + 1
+            loaded_nm < -50.0,
+            "the load machine carries the 58 N*m: {loaded_nm} N*m"
         );
+        assert!(plant.load_machine_enabled());
+        let (torques, allocations) = zero_vector_periods(&mut plant, false);
+        assert!(!plant.load_machine_enabled());
+        println!(
+            "feed-forward {torque_feedforward}: load torque after the switch, per period: {torques:.3?} N*m"
+        );
+        assert_eq!(allocations, 0, "torque off and stepping allocated");
+        for (k, torque) in torques.iter().enumerate().skip(SETTLED_PERIODS - 1) {
+            assert!(
+                torque.abs() < 0.05 * loaded_nm.abs(),
+                "load torque {torque} N*m after {} periods (from {loaded_nm} N*m)",
+                k + 1
+            );
+        }
+        let last = torques[SAFE_PERIODS - 1];
+        assert!(
+            last.abs() < 0.01 * loaded_nm.abs(),
+            "load torque {last} N*m after {SAFE_PERIODS} periods (from {loaded_nm} N*m)"
+        );
+        // The current loop's one overshoot stays below a quarter of the torque it removed.
+        let overshoot = torques.iter().fold(0.0_f64, |m, t| m.max(*t));
+        assert!(overshoot < 0.25 * loaded_nm.abs(), "{torques:?}");
     }
-    let last = torques[SAFE_PERIODS - 1];
-    assert!(
-        last.abs() < 0.01 * loaded_nm.abs(),
-        "load torque {last} N*m after {SAFE_PERIODS} periods (from {loaded_nm} N*m)"
-    );
-    // The current loop's one overshoot stays below a quarter of the torque it removed.
-    let overshoot = torques.iter().fold(0.0_f64, |m, t| m.max(*t));
-    assert!(overshoot < 0.25 * loaded_nm.abs(), "{torques:?}");
 }
 
+/// The contrast: left on, the load machine keeps its torque. With the authors' speed loop
+/// alone (feed-forward off; with it the load torque follows the RSM's short-circuit torque
+/// on the zero vector, as it should).
 #[test]
 fn with_the_load_machine_on_the_speed_loop_keeps_the_torque() {
-    let (mut plant, loaded_nm) = loaded_plant();
+    let (mut plant, loaded_nm) = loaded_plant(false);
     let (torques, _) = zero_vector_periods(&mut plant, true);
     let last = torques[SETTLED_PERIODS - 1];
     assert!(

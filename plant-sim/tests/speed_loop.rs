@@ -1,5 +1,7 @@
-//! The load machine's speed loop (authors-simulation.md §3.6, the authors' gains, limits and
-//! filters): from standstill it spins the rig up to 157 rad/s within the first 0.25 s
+//! The load machine's speed loop as the authors' (authors-simulation.md §3.6: their gains,
+//! limits and filters, `plant.load_machine.torque_feedforward = false`, the default; the
+//! feed-forward is tested in `torque_feedforward.rs`): from standstill it spins the rig up
+//! to 157 rad/s within the first 0.25 s
 //! segment (the authors' scenario), holds it within 1 % before the torque steps, and
 //! brings it back within 1 % after the paper's torque steps to 58 N*m (produced by the flux
 //! tracker at the MTPA current, through the average inverter), settling before the next
@@ -51,10 +53,12 @@ fn reference_speed(rsm_torque_nm: &[f64], period_s: f64) -> Vec<f64> {
 }
 
 /// Runs the paper's first four segments (0, 29, 14.5, 58 N*m, 0.25 s each, the last one
-/// held to 1.5 s) from standstill and returns (time, speed, RSM torque, load torque) per
-/// period.
+/// held to 1.5 s) from standstill with the authors' speed loop and returns (time, speed,
+/// RSM torque, load torque) per period.
 fn paper_segments() -> Vec<(f64, f64, f64, f64)> {
-    let (config, machine) = common::default_setup();
+    let (mut config, machine) = common::default_setup();
+    // The authors' loop: without the torque feed-forward (stated, not left to the default).
+    config.plant.load_machine.torque_feedforward = false;
     let mut plant = Plant::new(&config, &machine, 157.0).expect("plant builds");
     let period = plant.period_s();
     let mut tracker = common::FluxTracker::new(&machine, period);

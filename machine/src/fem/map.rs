@@ -7,6 +7,7 @@ use super::data::{FemTables, MachineData};
 use super::error::InvalidField;
 use crate::flux_model::{
     CurrentBox, FluxInverse, FluxModel, InverseSettings, current_and_jacobian_from_flux,
+    current_from_flux,
 };
 
 /// How [`FemFluxMap`] interpolates between the FEM grid points. Both reproduce the table
@@ -89,6 +90,49 @@ impl Patch {
     }
 }
 
+/// The closed-form inverse's first cell along a uniform axis (the FEM grid's 4 A steps):
+/// `floor((x - x_0) / width)`, clamped to the grid, without the exact search's correction
+/// against the nodes ([`Axis::cell_index`]): at a node its rounding can start the walk in
+/// the neighbouring cell, where the solution lies on the edge (within
+/// [`CELL_EDGE_TOLERANCE`]) or one step away.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct UniformStart {
+    first_a: f64,
+    inverse_width_per_a: f64,
+    last_cell: f64,
+}
+
+impl UniformStart {
+    /// The start of `axis` when its cells are equally wide (to 1e-12 relative, the
+    /// criterion of [`Axis::cell_index`]'s O(1) search), `None` otherwise.
+    fn of(axis: &Axis) -> Option<Self> {
+        let (first_a, width_a, inverse_width_per_a) = axis.cell_origin(0);
+        let uniform =
+            (0..axis.cells()).all(|j| (axis.cell_origin(j).1 - width_a).abs() <= 1e-12 * width_a);
+        uniform.then(|| Self {
+            first_a,
+            inverse_width_per_a,
+            last_cell: (axis.cells() - 1) as f64,
+        })
+    }
+}
+
+/// The closed-form inverse's first cell along `axis` for the guess `x`: the uniform start
+/// when there is one, otherwise the exact search.
+#[inline(always)]
+fn start_cell(start: &Option<UniformStart>, axis: &Axis, x: f64) -> usize {
+    match start {
+        Some(s) => {
+            // In [0, last_cell] (NaN: 0), so the conversions are exact.
+            let t = ((x - s.first_a) * s.inverse_width_per_a)
+                .max(0.0)
+                .min(s.last_cell);
+            t as u32 as usize
+        }
+        None => axis.cell_index(x),
+    }
+}
+
 /// Cells the closed-form inverse walks through before it hands over to the Newton inverse.
 const MAX_CELL_WALK: usize = 12;
 
@@ -111,6 +155,8 @@ pub struct FemFluxMap {
     cells: Vec<CellCorners>,
     /// The same cells as patches for the closed-form inverse, same indexing.
     patches: Vec<Patch>,
+    /// The closed-form inverse's first cell on uniform axes (`[i_d, i_q]`).
+    uniform_start: [Option<UniformStart>; 2],
     /// The table range.
     current_box: CurrentBox,
 }
@@ -154,6 +200,7 @@ impl FemFluxMap {
             min_dq_a: Vector2::new(i_d.first(), i_q.first()),
             max_dq_a: Vector2::new(i_d.last(), i_q.last()),
         };
+        let uniform_start = [UniformStart::of(&i_d), UniformStart::of(&i_q)];
         Self {
             interpolation,
             i_d,
@@ -161,6 +208,7 @@ impl FemFluxMap {
             nodes,
             cells,
             patches,
+            uniform_start,
             current_box,
         }
     }
@@ -206,20 +254,37 @@ impl FemFluxMap {
         )
     }
 
-    /// Closed-form inverse of the bilinear map: from the cell of `i_guess_a`, solve the
+    /// Closed-form inverse of the bilinear map: from the cell of `i_guess_a` ([`start_cell`]), solve the
     /// cell's bilinear patch for the local coordinates ([`solve_patch`]), walk to the
-    /// neighbouring cell the solution points to until it lies in its own cell. `None` when
-    /// the walk leaves the table, does not settle within [`MAX_CELL_WALK`] cells or meets
-    /// a degenerate patch (the caller then uses the guarded Newton inverse).
-    #[inline]
+    /// neighbouring cell the solution points to until it lies in its own cell
+    /// ([`FemFluxMap::walk`]). `None` when the walk leaves the table, does not settle
+    /// within [`MAX_CELL_WALK`] cells or meets a degenerate patch (the caller then uses the
+    /// guarded Newton inverse).
+    #[inline(always)]
     fn bilinear_inverse(
         &self,
         psi_target_wb: &Vector2<f64>,
         i_guess_a: &Vector2<f64>,
-    ) -> Option<BilinearSolution> {
+    ) -> Option<BilinearSolution<'_>> {
+        let j_d = start_cell(&self.uniform_start[0], &self.i_d, i_guess_a.x);
+        let j_q = start_cell(&self.uniform_start[1], &self.i_q, i_guess_a.y);
+        let patch = self.patches.get(j_q * self.i_d.cells() + j_d)?;
+        match solve_in_cell(patch, psi_target_wb) {
+            Some((u, v)) => Some(self.patch_solution(patch, u, v, psi_target_wb)),
+            None => self.walk(psi_target_wb, (j_d, j_q)),
+        }
+    }
+
+    /// The walk of [`FemFluxMap::bilinear_inverse`] from the cell `(j_d, j_q)` (out of
+    /// line: the solution is almost always in the guess's cell).
+    #[cold]
+    #[inline(never)]
+    fn walk(
+        &self,
+        psi_target_wb: &Vector2<f64>,
+        (mut j_d, mut j_q): (usize, usize),
+    ) -> Option<BilinearSolution<'_>> {
         let (cells_d, cells_q) = (self.i_d.cells(), self.i_q.cells());
-        let mut j_d = self.i_d.cell_index(i_guess_a.x);
-        let mut j_q = self.i_q.cell_index(i_guess_a.y);
         for _ in 0..MAX_CELL_WALK {
             let patch = self.patches.get(j_q * cells_d + j_d)?;
             let (u, v) = solve_patch(patch, psi_target_wb)?;
@@ -237,31 +302,62 @@ impl FemFluxMap {
         None
     }
 
-    /// Current, residual and Jacobian of the solution `(u, v)` on `patch`.
-    #[inline]
-    fn patch_solution(
+    /// Current and residual of the solution `(u, v)` on `patch`.
+    #[inline(always)]
+    fn patch_solution<'m>(
         &self,
-        patch: &Patch,
+        patch: &'m Patch,
         u: f64,
         v: f64,
         psi_target_wb: &Vector2<f64>,
-    ) -> BilinearSolution {
+    ) -> BilinearSolution<'m> {
         let unclamped = patch.corner_a + patch.width_a.component_mul(&Vector2::new(u, v));
-        let i_dq_a = self.current_box.clamp(&unclamped);
         // At the table edge the tolerated overshoot is clamped away: evaluate there.
-        let (u, v) = if i_dq_a == unclamped {
-            (u, v)
+        let (i_dq_a, u, v) = if self.current_box.contains(&unclamped) {
+            (unclamped, u, v)
         } else {
+            let i_dq_a = self.current_box.clamp(&unclamped);
             let local = (i_dq_a - patch.corner_a).component_mul(&patch.inverse_width_per_a);
-            (local.x, local.y)
+            (i_dq_a, local.x, local.y)
         };
         let psi = patch.origin + patch.e * u + patch.f * v + patch.g * (u * v);
-        let d_du = (patch.e + patch.g * v) * patch.inverse_width_per_a.x;
-        let d_dv = (patch.f + patch.g * u) * patch.inverse_width_per_a.y;
         BilinearSolution {
             i_dq_a,
             residual_wb: (psi - psi_target_wb).amax(),
-            jacobian_h: Matrix2::from_columns(&[d_du, d_dv]),
+            patch,
+            u,
+            v,
+        }
+    }
+
+    /// The closed-form inverse when it applies and meets the tolerance (see
+    /// [`FluxModel::inverse_with_jacobian`] of this map), otherwise `Err` with the guess
+    /// for the Newton inverse (the closed-form result when there is one).
+    #[inline(always)]
+    fn closed_form_inverse(
+        &self,
+        psi_target_wb: &Vector2<f64>,
+        i_guess_a: &Vector2<f64>,
+        bounds: &CurrentBox,
+        settings: &InverseSettings,
+    ) -> Result<BilinearSolution<'_>, Vector2<f64>> {
+        // One sum is finite only if every term is (non-finite or huge input goes to the
+        // Newton inverse, which reports it).
+        let table = &self.current_box;
+        let closed_form = self.interpolation == Interpolation::Bilinear
+            && bounds.min_dq_a.x == table.min_dq_a.x
+            && bounds.min_dq_a.y == table.min_dq_a.y
+            && bounds.max_dq_a.x == table.max_dq_a.x
+            && bounds.max_dq_a.y == table.max_dq_a.y
+            && (psi_target_wb.x + psi_target_wb.y + i_guess_a.x + i_guess_a.y).is_finite()
+            && settings.tolerance_wb >= 0.0;
+        if !closed_form {
+            return Err(*i_guess_a);
+        }
+        match self.bilinear_inverse(psi_target_wb, i_guess_a) {
+            Some(solution) if solution.residual_wb <= settings.tolerance_wb => Ok(solution),
+            Some(solution) => Err(solution.i_dq_a),
+            None => Err(*i_guess_a),
         }
     }
 
@@ -287,11 +383,33 @@ impl FemFluxMap {
     }
 }
 
-/// A solution of the closed-form bilinear inverse.
-struct BilinearSolution {
+/// A solution of the closed-form bilinear inverse: the current, the residual on the
+/// solving cell's patch and the local coordinates there (for the Jacobian).
+struct BilinearSolution<'m> {
     i_dq_a: Vector2<f64>,
     residual_wb: f64,
-    jacobian_h: Matrix2<f64>,
+    patch: &'m Patch,
+    u: f64,
+    v: f64,
+}
+
+impl BilinearSolution<'_> {
+    /// The Jacobian of the solving cell's patch at the solution, in H.
+    fn jacobian_h(&self) -> Matrix2<f64> {
+        let patch = self.patch;
+        let d_du = (patch.e + patch.g * self.v) * patch.inverse_width_per_a.x;
+        let d_dv = (patch.f + patch.g * self.u) * patch.inverse_width_per_a.y;
+        Matrix2::from_columns(&[d_du, d_dv])
+    }
+
+    /// The solution as a converged inverse (0 iterations).
+    fn converged(&self) -> FluxInverse {
+        FluxInverse::Converged {
+            i_dq_a: self.i_dq_a,
+            iterations: 0,
+            residual_wb: self.residual_wb,
+        }
+    }
 }
 
 /// The cell step along one axis for the local coordinate `t`: 0 inside the cell (with
@@ -300,7 +418,7 @@ struct BilinearSolution {
 /// map, and full jumps would bounce between the table edges.
 #[inline]
 fn cell_step(t: f64, cells: usize) -> isize {
-    if (-CELL_EDGE_TOLERANCE..=1.0 + CELL_EDGE_TOLERANCE).contains(&t) {
+    if inside_cell(t) {
         0
     } else {
         // Saturating cast: a far-away extrapolation jumps at most across the grid.
@@ -322,35 +440,66 @@ fn cell_step(t: f64, cells: usize) -> isize {
 /// the other roots `q / a` are tried. For a negative discriminant (no solution on this
 /// patch) the parallelogram solution, for the walk only (inside the cell the caller's
 /// residual check rejects it). `None` for a degenerate patch.
-#[inline]
 fn solve_patch(patch: &Patch, psi_target_wb: &Vector2<f64>) -> Option<(f64, f64)> {
-    let h = psi_target_wb - patch.origin;
-    let h_x_g = cross(&h, &patch.g);
+    solve_in_cell(patch, psi_target_wb)
+        .or_else(|| solve_patch_otherwise(patch, &(psi_target_wb - patch.origin)))
+}
+
+/// [`solve_patch`]'s common case: the principal roots, a pair inside the cell (so finite);
+/// `None` otherwise.
+#[inline(always)]
+fn solve_in_cell(patch: &Patch, psi_target_wb: &Vector2<f64>) -> Option<(f64, f64)> {
+    match principal_roots(patch, &(psi_target_wb - patch.origin)) {
+        (Some((u, _)), Some((v, _))) if inside_cell(u) && inside_cell(v) => Some((u, v)),
+        _ => None,
+    }
+}
+
+/// One axis of [`principal_roots`]: `(c / q, q)`, `None` for a negative discriminant.
+type AxisRoot = Option<(f64, f64)>;
+
+/// Per axis of [`solve_patch`] the root `c / q` continuing the parallelogram solution and
+/// `q` (the other root is `q / a`), `None` for a negative discriminant. `c / q` is computed
+/// as `(-2 c) / (b + sign(b) sqrt(b^2 - 4 a c))`: exactly the same (a power-of-two
+/// scaling), one product less after the square root.
+#[inline(always)]
+fn principal_roots(patch: &Patch, h: &Vector2<f64>) -> (AxisRoot, AxisRoot) {
+    let h_x_g = cross(h, &patch.g);
     let root = |a: f64, b: f64, c: f64| {
         let discriminant = b * b - 4.0 * a * c;
-        let q = -0.5 * (b + discriminant.sqrt().copysign(b));
-        (discriminant >= 0.0).then_some((c / q, q / a))
+        let b_plus_root = b + discriminant.sqrt().copysign(b);
+        (discriminant >= 0.0).then_some(((-2.0 * c) / b_plus_root, -0.5 * b_plus_root))
     };
-    let roots = (
-        root(patch.g_x_e, h_x_g - patch.e_x_f, cross(&h, &patch.f)),
-        root(patch.g_x_f, h_x_g + patch.e_x_f, cross(&h, &patch.e)),
-    );
-    let (Some((u, u_other)), Some((v, v_other))) = roots else {
+    (
+        root(patch.g_x_e, h_x_g - patch.e_x_f, cross(h, &patch.f)),
+        root(patch.g_x_f, h_x_g + patch.e_x_f, cross(h, &patch.e)),
+    )
+}
+
+/// Whether the local coordinate `t` lies in the cell (with [`CELL_EDGE_TOLERANCE`]).
+#[inline(always)]
+fn inside_cell(t: f64) -> bool {
+    (-CELL_EDGE_TOLERANCE..=1.0 + CELL_EDGE_TOLERANCE).contains(&t)
+}
+
+/// [`solve_patch`] for `h = psi_target - origin` when the principal roots are not a
+/// pair inside the cell.
+#[cold]
+#[inline(never)]
+fn solve_patch_otherwise(patch: &Patch, h: &Vector2<f64>) -> Option<(f64, f64)> {
+    let (Some((u, q_u)), Some((v, q_v))) = principal_roots(patch, h) else {
         // No real solution on this patch (far from the target, the extrapolated patch
         // folds): the parallelogram solution shows the way to walk.
-        return parallelogram(patch, &h);
+        return parallelogram(patch, h);
     };
     if !(u.is_finite() && v.is_finite()) {
         return None;
     }
-    let inside = |t: f64| (-CELL_EDGE_TOLERANCE..=1.0 + CELL_EDGE_TOLERANCE).contains(&t);
-    if inside(u) && inside(v) {
-        return Some((u, v));
-    }
     // The other roots (finite only for a non-degenerate quadratic), in any combination.
+    let (u_other, v_other) = (q_u / patch.g_x_e, q_v / patch.g_x_f);
     let other = [(u_other, v), (u, v_other), (u_other, v_other)]
         .into_iter()
-        .find(|&(u, v)| inside(u) && inside(v));
+        .find(|&(u, v)| inside_cell(u) && inside_cell(v));
     if other.is_some() {
         return other;
     }
@@ -360,7 +509,7 @@ fn solve_patch(patch: &Patch, psi_target_wb: &Vector2<f64>) -> Option<(f64, f64)
     if near(u) && near(v) {
         Some((u, v))
     } else {
-        parallelogram(patch, &h)
+        parallelogram(patch, h)
     }
 }
 
@@ -409,27 +558,28 @@ impl FluxModel for FemFluxMap {
         bounds: &CurrentBox,
         settings: &InverseSettings,
     ) -> (FluxInverse, Matrix2<f64>) {
-        // One sum is finite only if every term is (non-finite or huge input goes to the
-        // Newton inverse, which reports it).
-        let closed_form = self.interpolation == Interpolation::Bilinear
-            && *bounds == self.current_box
-            && (psi_target_wb.x + psi_target_wb.y + i_guess_a.x + i_guess_a.y).is_finite()
-            && settings.tolerance_wb >= 0.0;
-        let mut guess = *i_guess_a;
-        if closed_form && let Some(solution) = self.bilinear_inverse(psi_target_wb, i_guess_a) {
-            if solution.residual_wb <= settings.tolerance_wb {
-                return (
-                    FluxInverse::Converged {
-                        i_dq_a: solution.i_dq_a,
-                        iterations: 0,
-                        residual_wb: solution.residual_wb,
-                    },
-                    solution.jacobian_h,
-                );
+        match self.closed_form_inverse(psi_target_wb, i_guess_a, bounds, settings) {
+            Ok(solution) => (solution.converged(), solution.jacobian_h()),
+            Err(guess) => {
+                current_and_jacobian_from_flux(self, psi_target_wb, &guess, bounds, settings)
             }
-            guess = solution.i_dq_a;
         }
-        current_and_jacobian_from_flux(self, psi_target_wb, &guess, bounds, settings)
+    }
+
+    /// As [`FluxModel::inverse_with_jacobian`] of this map (the same closed form and
+    /// fallback, the same result bit for bit) without the Jacobian's arithmetic.
+    #[inline(always)]
+    fn inverse(
+        &self,
+        psi_target_wb: &Vector2<f64>,
+        i_guess_a: &Vector2<f64>,
+        bounds: &CurrentBox,
+        settings: &InverseSettings,
+    ) -> FluxInverse {
+        match self.closed_form_inverse(psi_target_wb, i_guess_a, bounds, settings) {
+            Ok(solution) => solution.converged(),
+            Err(guess) => current_from_flux(self, psi_target_wb, &guess, bounds, settings),
+        }
     }
 }
 
@@ -478,4 +628,69 @@ fn node_data(i_d: &Axis, i_q: &Axis, table: &[Vec<f64>]) -> Vec<Node> {
         }
     }
     nodes
+}
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use super::*;
+
+    fn maps() -> [FemFluxMap; 2] {
+        let data =
+            MachineData::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/rsm_fem.json"))
+                .expect("machine data");
+        [Interpolation::Bilinear, Interpolation::Hermite]
+            .map(|interpolation| FemFluxMap::from_machine_data(&data, interpolation))
+    }
+
+    /// `inverse` returns exactly the result of `inverse_with_jacobian` (closed form,
+    /// Newton fallback outside the map, other bounds, non-finite input; both maps).
+    #[test]
+    fn inverse_is_inverse_with_jacobian_without_the_jacobian() {
+        let settings = InverseSettings::default();
+        for map in maps() {
+            let table = map.current_box();
+            let other = CurrentBox {
+                min_dq_a: Vector2::new(-30.0, -35.0),
+                max_dq_a: Vector2::new(30.0, 35.0),
+            };
+            let mut variants = [0usize; 4];
+            for k in 0..=40 {
+                for m in 0..=40 {
+                    // Currents from -50 to 50 A: the fluxes beyond the table are outside
+                    // the map.
+                    let i = Vector2::new(2.5 * f64::from(k) - 50.0, 2.5 * f64::from(m) - 50.0);
+                    let psi = map.psi_dq_wb(&table.clamp(&i)) * if k % 7 == 0 { 1.3 } else { 1.0 };
+                    let guesses = [Vector2::zeros(), i * 0.9, Vector2::new(40.0, -40.0)];
+                    for (guess, bounds) in guesses.iter().zip([table, table, other]) {
+                        let expected = map.inverse_with_jacobian(&psi, guess, &bounds, &settings).0;
+                        let result = map.inverse(&psi, guess, &bounds, &settings);
+                        assert_eq!(
+                            format!("{result:?}"),
+                            format!("{expected:?}"),
+                            "psi {psi:?}"
+                        );
+                        variants[match result {
+                            FluxInverse::Converged { iterations: 0, .. } => 0,
+                            FluxInverse::Converged { .. } => 1,
+                            FluxInverse::Unreachable { .. } => 2,
+                            _ => 3,
+                        }] += 1;
+                    }
+                }
+            }
+            // Both paths were exercised (closed form on the bilinear map, Newton and
+            // unreachable targets on both).
+            if map.interpolation() == Interpolation::Bilinear {
+                assert!(variants[0] > 1000, "{variants:?}");
+            }
+            assert!(variants[1] > 100 && variants[2] > 100, "{variants:?}");
+            let nan = Vector2::new(f64::NAN, 0.5);
+            assert_eq!(
+                map.inverse(&nan, &Vector2::zeros(), &table, &settings),
+                FluxInverse::InvalidInput
+            );
+        }
+    }
 }
