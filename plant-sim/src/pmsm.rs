@@ -29,14 +29,16 @@
 //!
 //! [`PmsmController::set_torque_enabled`]`(false)` switches the load machine's torque off
 //! (the HIL safe state): both current references are 0, the speed PI and the torque
-//! feed-forward are out of the loop, and every PI integrator is reset, so the current
-//! loop (with its back-EMF feed-forward) drives the current, hence the torque, to zero
-//! with its time constant `L / k_p` (0.5 ms with the authors' gains) after the one period
-//! of delay; with that delay the authors' loop overshoots (from 58 N*m at 157 rad/s: about
-//! 15 % once, below 5 % after 2.5 ms at 4 kHz), and while the RSM's short-circuit torque
-//! decelerates the shaft the back-EMF feed-forward, which then takes the sampled speed
-//! instead of the filtered one, lags by the period of delay, leaving up to about 1 N*m for
-//! some ms (below 1 % after 10 ms; `tests/safe_state.rs`). This is regulated zero current, not pulse blocking: blocked pulses would
+//! feed-forward are out of the loop, and the current PIs' integrators are reset and held
+//! at zero, so the current loop, proportional with its back-EMF feed-forward (at the
+//! sampled speed instead of the filtered one, whose lag would leave a torque while the
+//! shaft decelerates), drives the current, hence the torque, to zero with its time
+//! constant `L / k_p` (0.5 ms with the authors' gains) after the one period of delay; with
+//! that delay the authors' loop overshoots (from 58 N*m at 157 rad/s: about 15 % once,
+//! below 5 % after 2.5 ms at 4 kHz) and is below 0.3 % of 58 N*m after 10 ms, wherever in
+//! the scenario it is switched off (`tests/safe_state.rs`; an integrator left running would
+//! unwind the decay's error with `k_p / k_i` and leave about 1.5 % of the torque for tens
+//! of ms). This is regulated zero current, not pulse blocking: blocked pulses would
 //! leave the freewheeling diodes, which this average inverter model does not have, to
 //! force the current to zero (at the scenarios' speeds the line-to-line back-EMF peak,
 //! `√3 n_p ω_m ψ_PM` ≈ 306 V at 157 rad/s, is below the DC link, so the diodes would end
@@ -298,8 +300,13 @@ impl PmsmController {
                 self.current_pi_q.output(error.y),
             );
         let (u_dq, saturated) = project_onto_disk(&u_total, u_dc_v);
-        self.current_pi_d.advance(error.x, saturated);
-        self.current_pi_q.advance(error.y, saturated);
+        // With the torque off the integrators stay at zero (reset at the switch): the
+        // back-EMF feed-forward holds zero current, and an integral of the decay's error
+        // would unwind with k_p / k_i, leaving a tail of the torque for tens of ms.
+        if self.torque_enabled {
+            self.current_pi_d.advance(error.x, saturated);
+            self.current_pi_q.advance(error.y, saturated);
+        }
 
         let angle = n_p * theta_m_rad + self.sample_time_s * omega_el_hat;
         PmsmCommand {

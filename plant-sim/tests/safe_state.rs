@@ -2,15 +2,17 @@
 //! state with the RSM on the zero voltage vector): from the paper's 58 N*m operating point
 //! at 157 rad/s the load torque falls below 5 % of it after 10 periods (one period of
 //! delay and about four time constants L / k_p = 0.5 ms of the current loop at 4 kHz) and
-//! stays there, and is below 1 % after 40 periods (10 ms: the residual of up to about 1 N*m
-//! in between is the one period of delay of the back-EMF feed-forward's sampled speed while
-//! the RSM's short-circuit torque decelerates the shaft), with and without the torque
-//! feed-forward. With the load machine left on, the speed loop still
-//! holds most of the torque after those 10 periods. Switching it off and stepping
-//! allocates nothing (counted on the test's thread by `rsm-alloc-counter`).
+//! stays there, and is below 1 % after 40 periods (10 ms), with and without the torque
+//! feed-forward; and switched off at any moment of the paper's scenario from standstill
+//! (spin-up at the current limit, every torque step), the load torque is below 1 % of
+//! 58 N*m 40 periods later (the HIL test kills the controller at an arbitrary moment).
+//! With the load machine left on, the speed loop still holds most of the torque after
+//! those 10 periods. Switching it off and stepping allocates nothing (counted on the
+//! test's thread by `rsm-alloc-counter`).
 
 mod common;
 
+use nalgebra::Vector2;
 use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_config::StartMode;
 use rsm_plant::Plant;
@@ -106,5 +108,50 @@ fn with_the_load_machine_on_the_speed_loop_keeps_the_torque() {
     assert!(
         last.abs() > 0.5 * loaded_nm.abs(),
         "load torque {last} N*m after {SETTLED_PERIODS} periods (from {loaded_nm} N*m)"
+    );
+}
+
+/// The paper's torque steps (paper-157), 0.25 s each.
+const PAPER_STEPS_NM: [f64; 9] = [0.0, 29.0, 14.5, 58.0, 0.0, -58.0, -14.5, -29.0, 0.0];
+
+#[test]
+fn torque_off_at_any_moment_of_the_scenario_leaves_no_torque_after_10_ms() {
+    let (config, machine) = common::default_setup();
+    let mut worst: (f64, f64, f64) = (0.0, 0.0, 0.0);
+    // Switch-off instants every 50 ms from 50 ms (spin-up) to 2.2 s (the last segment).
+    for tenth in 1..45_u32 {
+        let switch_s = 0.05 * f64::from(tenth);
+        let mut plant = Plant::new(&config, &machine, SPEED_RAD_S).expect("plant builds");
+        let period = plant.period_s();
+        let mut tracker = common::FluxTracker::new(&machine, period);
+        let mut applied = common::zero_actuation();
+        let mut truth = plant.truth();
+        for k in 0..(switch_s / period).round() as usize {
+            let segment = ((k as f64 * period / 0.25) as usize).min(PAPER_STEPS_NM.len() - 1);
+            let torque = PAPER_STEPS_NM[segment];
+            let i_ref = if torque == 0.0 {
+                Vector2::zeros()
+            } else {
+                common::mtpa_current_a(&machine, torque)
+            };
+            let pending = tracker.actuation(&truth, &i_ref);
+            (_, truth) = plant.step(&applied, SPEED_RAD_S);
+            applied = pending;
+        }
+        let loaded_nm = truth.torque_load_nm;
+        let (torques, _) = zero_vector_periods(&mut plant, false);
+        let last = torques[SAFE_PERIODS - 1];
+        if last.abs() > worst.2.abs() {
+            worst = (switch_s, loaded_nm, last);
+        }
+    }
+    let (switch_s, loaded_nm, last) = worst;
+    println!(
+        "largest load torque 40 periods after the switch: {last:.3} N*m \
+         (switched at {switch_s:.2} s carrying {loaded_nm:.2} N*m)"
+    );
+    assert!(
+        last.abs() < 0.01 * 58.0,
+        "switched off at {switch_s} s carrying {loaded_nm} N*m: {last} N*m after {SAFE_PERIODS} periods"
     );
 }
