@@ -142,6 +142,11 @@ fn a_free_shaft_is_spun_up_and_held_by_the_load_machine() {
     );
     let rows = rows(&output);
     assert_eq!(rows.len(), 11);
+    // One row per --dt-out from 0, the times as the decimals they are.
+    for (k, row) in rows.iter().enumerate() {
+        let t: f64 = format!("{:.2}", 0.05 * k as f64).parse().expect("a time");
+        assert_eq!(row[0], t, "row {k}");
+    }
     // The default start is from standstill: the load machine's speed loop spins the shaft
     // up to the reference and then holds it against the RSM's torque.
     let speeds: Vec<f64> = rows.iter().map(|r| r[6]).collect();

@@ -212,12 +212,15 @@ fn command_at(commands: &[Command], t_s: f64) -> Vector2<f64> {
         .map_or_else(Vector2::zeros, |i| commands[i].u_dq_v)
 }
 
-fn write_row(out: &mut String, truth: &PlantTruth) {
+/// One CSV row at the output instant `t_s` (rounded to the ns, so that `n * dt_out` prints as
+/// the decimal the user asked for, e.g. 0.15 rather than 0.15000000000000002).
+fn write_row(out: &mut String, t_s: f64, truth: &PlantTruth) {
+    let t_s = (t_s * 1e9).round() / 1e9;
     // Writing to a String cannot fail.
     let _ = writeln!(
         out,
         "{},{},{},{},{},{},{},{}",
-        truth.t_s,
+        t_s,
         truth.i_dq_a[0],
         truth.i_dq_a[1],
         truth.psi_dq_wb[0],
@@ -276,7 +279,7 @@ fn open_loop(args: &OpenLoopArgs) -> anyhow::Result<()> {
     let t_end = commands.last().map_or(0.0, |c| c.t_s);
     let output_count = (t_end / dt_out * (1.0 + 1e-12)).floor() as u64 + 1;
     let mut out = String::new();
-    write_row(&mut out, &plant.truth());
+    write_row(&mut out, 0.0, &plant.truth());
     match args.vsi {
         VsiArg::Ideal => {
             let mut next_command = commands.partition_point(|c| c.t_s <= 0.0);
@@ -297,7 +300,9 @@ fn open_loop(args: &OpenLoopArgs) -> anyhow::Result<()> {
                     }
                     next_command += 1;
                 }
-                write_row(&mut out, &plant.truth());
+                // The output instant as requested (the plant's clock, a sum of the
+                // advanced durations, reaches it to rounding).
+                write_row(&mut out, t_out, &plant.truth());
             }
         }
         VsiArg::Average | VsiArg::Switching => {
@@ -314,7 +319,7 @@ fn open_loop(args: &OpenLoopArgs) -> anyhow::Result<()> {
             }
             let periods_per_row = ratio.round() as u64;
             let n_p = f64::from(machine.rsm.pole_pairs);
-            for _ in 1..output_count {
+            for n in 1..output_count {
                 for _ in 0..periods_per_row {
                     let now = plant.truth();
                     let omega_el = n_p * now.omega_m_rad_s;
@@ -328,7 +333,7 @@ fn open_loop(args: &OpenLoopArgs) -> anyhow::Result<()> {
                     };
                     plant.step(&actuation, args.speed);
                 }
-                write_row(&mut out, &plant.truth());
+                write_row(&mut out, n as f64 * dt_out, &plant.truth());
             }
         }
     }
