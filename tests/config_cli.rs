@@ -1,15 +1,10 @@
 //! `rsm-hil config check` and `rsm-hil config scenario`, run as the user runs them.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod cli_support;
 
-fn rsm_hil(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rsm-hil"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("run rsm-hil")
-}
+use std::path::{Path, PathBuf};
+
+use cli_support::rsm_hil;
 
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()

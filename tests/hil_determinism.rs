@@ -11,40 +11,8 @@ use rsm_ipc::{Actuation, PlantTruth};
 use rsm_machine::fem::MachineData;
 use rsm_recordings::read_recording;
 
-/// The deterministic words of an actuation: everything but its instants and durations.
-fn actuation_bits(a: &Actuation) -> [u64; 8] {
-    [
-        a.seq,
-        a.u_alpha_beta_v[0].to_bits(),
-        a.u_alpha_beta_v[1].to_bits(),
-        a.duty_abc[0].to_bits(),
-        a.duty_abc[1].to_bits(),
-        a.duty_abc[2].to_bits(),
-        a.qp_iterations,
-        a.status,
-    ]
-}
-
-fn truth_bits(t: &PlantTruth) -> Vec<u64> {
-    let f = f64::to_bits;
-    vec![
-        t.seq,
-        f(t.t_s),
-        f(t.i_dq_a[0]),
-        f(t.i_dq_a[1]),
-        f(t.psi_dq_wb[0]),
-        f(t.psi_dq_wb[1]),
-        f(t.torque_rsm_nm),
-        f(t.torque_load_nm),
-        f(t.omega_m_rad_s),
-        f(t.theta_m_rad),
-        f(t.u_dc_v),
-        f(t.u_applied_dq_v[0]),
-        f(t.u_applied_dq_v[1]),
-    ]
-}
-
-type Streams = (Vec<[u64; 8]>, Vec<Vec<u64>>, String);
+/// Per cycle the actuation's and the truth's deterministic words, and the summary.
+type Streams = (Vec<[u64; 8]>, Vec<[u64; 13]>, String);
 
 fn lockstep_run(dir: &std::path::Path, scenario: &std::path::Path, name: &str) -> Streams {
     let record = dir.join(format!("{name}.mcap"));
@@ -69,11 +37,11 @@ fn lockstep_run(dir: &std::path::Path, scenario: &std::path::Path, name: &str) -
     assert!(recording.integrity.complete, "{:?}", recording.integrity);
     let actuations: Vec<_> = recording
         .samples::<Actuation>()
-        .map(|a| actuation_bits(&a))
+        .map(|a| a.value_bits())
         .collect();
     let truths: Vec<_> = recording
         .samples::<PlantTruth>()
-        .map(|t| truth_bits(&t))
+        .map(|t| t.value_bits())
         .collect();
     assert_eq!(summary["cycles"].as_u64(), Some(actuations.len() as u64));
     (
@@ -107,8 +75,8 @@ fn lockstep_runs_are_bit_identical_to_each_other_and_to_simulate() {
     let mut sim_truths = Vec::new();
     while !simulation.is_finished() {
         let record = simulation.step();
-        sim_actuations.push(actuation_bits(&record.actuation));
-        sim_truths.push(truth_bits(&record.truth));
+        sim_actuations.push(record.actuation.value_bits());
+        sim_truths.push(record.truth.value_bits());
     }
     assert_eq!(a1, sim_actuations, "HIL actuations differ from simulate");
     assert_eq!(t1, sim_truths, "HIL plant truth differs from simulate");

@@ -1,29 +1,15 @@
 //! `rsm-hil mtpa` and `rsm-hil speed-limit`, run as the user runs them: JSON shapes and
 //! values, the paper's 58 N*m operating point and speed limit, bad input.
 
+mod cli_support;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
 use serde_json::Value;
 
+use cli_support::{json_of, rsm_hil};
+
 type TestResult = Result<(), Box<dyn std::error::Error>>;
-
-fn rsm_hil(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rsm-hil"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("run rsm-hil")
-}
-
-fn json_of(output: &Output) -> Result<Value, Box<dyn std::error::Error>> {
-    assert!(
-        output.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    Ok(serde_json::from_slice(&output.stdout)?)
-}
 
 fn number(value: &Value, key: &str) -> f64 {
     value[key]

@@ -1,29 +1,16 @@
 //! `rsm-hil simulate` and `rsm-hil bench controller`, run as the user runs them: the JSON
 //! shapes, the CSV file, the human summary, and bad input (exit code 2).
 
+mod cli_support;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use serde_json::Value;
 
+use cli_support::{json_of, rsm_hil};
+
 type TestResult = Result<(), Box<dyn std::error::Error>>;
-
-fn rsm_hil(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_rsm-hil"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .expect("run rsm-hil")
-}
-
-fn json_of(output: &Output) -> Result<Value, Box<dyn std::error::Error>> {
-    assert!(
-        output.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    Ok(serde_json::from_slice(&output.stdout)?)
-}
 
 /// The keys of an object, sorted.
 fn keys(value: &Value) -> Vec<String> {

@@ -194,6 +194,105 @@ impl SampleType for PlantTruth {
     const TYPE_NAME: &'static str = "rsm_hil::PlantTruth.v1";
 }
 
+// The bits of each sample's deterministic numbers (`value_bits`), in field order, `f64` as
+// `f64::to_bits`: what two runs of the same inputs must repeat exactly (the determinism
+// tests and `simulate`'s record fingerprint compare them).
+
+impl Measurement {
+    /// Every field's bits, in field order.
+    pub fn value_bits(&self) -> [u64; 8] {
+        let [a, b, c] = self.i_abc_a.map(f64::to_bits);
+        [
+            self.seq,
+            self.t_sample_ns,
+            a,
+            b,
+            c,
+            self.theta_m_rad.to_bits(),
+            self.omega_m_rad_s.to_bits(),
+            self.u_dc_v.to_bits(),
+        ]
+    }
+}
+
+impl Setpoint {
+    /// Every field's bits, in field order.
+    pub fn value_bits(&self) -> [u64; 3] {
+        [
+            self.seq,
+            self.torque_ref_nm.to_bits(),
+            self.speed_ref_rad_s.to_bits(),
+        ]
+    }
+}
+
+impl Actuation {
+    /// The bits of every field except the controller's instants and stage durations
+    /// (wall-clock measurements), in field order.
+    pub fn value_bits(&self) -> [u64; 8] {
+        let [ua, ub] = self.u_alpha_beta_v.map(f64::to_bits);
+        let [da, db, dc] = self.duty_abc.map(f64::to_bits);
+        [
+            self.seq,
+            ua,
+            ub,
+            da,
+            db,
+            dc,
+            self.qp_iterations,
+            self.status,
+        ]
+    }
+}
+
+impl ControllerState {
+    /// Every field's bits, in field order.
+    pub fn value_bits(&self) -> [u64; 19] {
+        let pairs = [
+            self.i_meas_dq_a,
+            self.psi_est_dq_wb,
+            self.v_est_dq_v,
+            self.i_ref_dq_a,
+            self.psi_ref_dq_wb,
+            self.u_ref_dq_v,
+            self.u_cmd_dq_v,
+        ];
+        let mut words = [0; 19];
+        words[0] = self.seq;
+        for (k, pair) in pairs.iter().enumerate() {
+            words[1 + 2 * k] = pair[0].to_bits();
+            words[2 + 2 * k] = pair[1].to_bits();
+        }
+        words[15] = self.omega_el_rad_s.to_bits();
+        words[16] = self.u_dc_v.to_bits();
+        words[17] = self.qp_status;
+        words[18] = self.qp_iterations;
+        words
+    }
+}
+
+impl PlantTruth {
+    /// Every field's bits, in field order.
+    pub fn value_bits(&self) -> [u64; 13] {
+        let f = f64::to_bits;
+        [
+            self.seq,
+            f(self.t_s),
+            f(self.i_dq_a[0]),
+            f(self.i_dq_a[1]),
+            f(self.psi_dq_wb[0]),
+            f(self.psi_dq_wb[1]),
+            f(self.torque_rsm_nm),
+            f(self.torque_load_nm),
+            f(self.omega_m_rad_s),
+            f(self.theta_m_rad),
+            f(self.u_dc_v),
+            f(self.u_applied_dq_v[0]),
+            f(self.u_applied_dq_v[1]),
+        ]
+    }
+}
+
 /// Flags of a cycle, bit flags in [`CycleTiming::flags`].
 pub mod cycle_flags {
     /// No actuation for period k+1 had arrived when it started (turnaround over budget).

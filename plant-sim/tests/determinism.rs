@@ -48,18 +48,6 @@ fn noisy_config() -> (Config, MachineData) {
     (config, machine)
 }
 
-fn bits(m: &Measurement) -> Vec<u64> {
-    let mut v = vec![
-        m.seq,
-        m.t_sample_ns,
-        m.theta_m_rad.to_bits(),
-        m.omega_m_rad_s.to_bits(),
-    ];
-    v.extend(m.i_abc_a.iter().map(|x| x.to_bits()));
-    v.push(m.u_dc_v.to_bits());
-    v
-}
-
 #[test]
 fn two_runs_give_the_same_bits() {
     let mut last_psi = Vec::new();
@@ -76,14 +64,8 @@ fn two_runs_give_the_same_bits() {
 
 fn assert_same_bits(a: &[(Measurement, PlantTruth)], b: &[(Measurement, PlantTruth)]) {
     for ((ma, ta), (mb, tb)) in a.iter().zip(b) {
-        assert_eq!(bits(ma), bits(mb));
-        assert_eq!(format!("{ta:?}"), format!("{tb:?}"));
-        assert_eq!(
-            ta.psi_dq_wb.map(f64::to_bits),
-            tb.psi_dq_wb.map(f64::to_bits)
-        );
-        assert_eq!(ta.omega_m_rad_s.to_bits(), tb.omega_m_rad_s.to_bits());
-        assert_eq!(ta.u_dc_v.to_bits(), tb.u_dc_v.to_bits());
+        assert_eq!(ma.value_bits(), mb.value_bits());
+        assert_eq!(ta.value_bits(), tb.value_bits());
     }
 }
 
@@ -94,9 +76,9 @@ fn seeded_noise_repeats_and_seeds_differ() {
     let b = run(&config, &machine, 50);
     config.plant.sensors.seed = 43;
     let c = run(&config, &machine, 50);
-    let noisy_a: Vec<_> = a.iter().map(|(m, _)| bits(m)).collect();
-    let noisy_b: Vec<_> = b.iter().map(|(m, _)| bits(m)).collect();
-    let noisy_c: Vec<_> = c.iter().map(|(m, _)| bits(m)).collect();
+    let noisy_a: Vec<_> = a.iter().map(|(m, _)| m.value_bits()).collect();
+    let noisy_b: Vec<_> = b.iter().map(|(m, _)| m.value_bits()).collect();
+    let noisy_c: Vec<_> = c.iter().map(|(m, _)| m.value_bits()).collect();
     assert_eq!(noisy_a, noisy_b);
     // Another seed: every noisy channel differs in most samples.
     let differing = noisy_a

@@ -161,65 +161,20 @@ impl CycleRecord {
     /// order: measurement, setpoint, actuation, controller state, truth. Two runs of the
     /// same inputs give equal arrays, cycle by cycle.
     pub fn bits(&self) -> [u64; RECORD_WORDS] {
-        let m = &self.measurement;
-        let s = &self.setpoint;
-        let a = &self.actuation;
-        let c = &self.state;
-        let t = &self.truth;
-        let f = f64::to_bits;
-        [
-            m.seq,
-            m.t_sample_ns,
-            f(m.i_abc_a[0]),
-            f(m.i_abc_a[1]),
-            f(m.i_abc_a[2]),
-            f(m.theta_m_rad),
-            f(m.omega_m_rad_s),
-            f(m.u_dc_v),
-            s.seq,
-            f(s.torque_ref_nm),
-            f(s.speed_ref_rad_s),
-            a.seq,
-            f(a.u_alpha_beta_v[0]),
-            f(a.u_alpha_beta_v[1]),
-            f(a.duty_abc[0]),
-            f(a.duty_abc[1]),
-            f(a.duty_abc[2]),
-            a.qp_iterations,
-            a.status,
-            c.seq,
-            f(c.i_meas_dq_a[0]),
-            f(c.i_meas_dq_a[1]),
-            f(c.psi_est_dq_wb[0]),
-            f(c.psi_est_dq_wb[1]),
-            f(c.v_est_dq_v[0]),
-            f(c.v_est_dq_v[1]),
-            f(c.i_ref_dq_a[0]),
-            f(c.i_ref_dq_a[1]),
-            f(c.psi_ref_dq_wb[0]),
-            f(c.psi_ref_dq_wb[1]),
-            f(c.u_ref_dq_v[0]),
-            f(c.u_ref_dq_v[1]),
-            f(c.u_cmd_dq_v[0]),
-            f(c.u_cmd_dq_v[1]),
-            f(c.omega_el_rad_s),
-            f(c.u_dc_v),
-            c.qp_status,
-            c.qp_iterations,
-            t.seq,
-            f(t.t_s),
-            f(t.i_dq_a[0]),
-            f(t.i_dq_a[1]),
-            f(t.psi_dq_wb[0]),
-            f(t.psi_dq_wb[1]),
-            f(t.torque_rsm_nm),
-            f(t.torque_load_nm),
-            f(t.omega_m_rad_s),
-            f(t.theta_m_rad),
-            f(t.u_dc_v),
-            f(t.u_applied_dq_v[0]),
-            f(t.u_applied_dq_v[1]),
-        ]
+        let mut words = [0; RECORD_WORDS];
+        let parts: [&[u64]; 5] = [
+            &self.measurement.value_bits(),
+            &self.setpoint.value_bits(),
+            &self.actuation.value_bits(),
+            &self.state.value_bits(),
+            &self.truth.value_bits(),
+        ];
+        let mut at = 0;
+        for part in parts {
+            words[at..at + part.len()].copy_from_slice(part);
+            at += part.len();
+        }
+        words
     }
 }
 
