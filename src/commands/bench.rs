@@ -19,13 +19,14 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
+use rsm_config::Config;
 use rsm_controller::actuation::elapsed_ns;
 use rsm_hil::simulation::{CycleRecord, Simulation, controller_name};
 use rsm_ipc::{LatencyHistogram, LatencySummary};
 use serde::Serialize;
 
 use super::plant::ArgumentError;
-use super::simulate::load_setup;
+use super::simulate::{apply_selection, load_setup};
 
 /// Subcommands of `rsm-hil bench`.
 #[derive(Debug, Subcommand)]
@@ -139,8 +140,9 @@ fn clock_cost_ns() -> u64 {
 }
 
 fn controller(args: &BenchControllerArgs) -> anyhow::Result<()> {
-    let (mut config, machine, scenario) =
-        load_setup(&args.config, Some(&args.scenario), None, None)?;
+    let mut config = Config::load(&args.config)?;
+    apply_selection(&mut config, Some(&args.scenario), None)?;
+    let (mut config, machine, scenario) = load_setup(config, &args.config)?;
     if let Some(n) = args.shooting_intervals {
         config.controller.nmpc.shooting_intervals = n;
         if let Some(problem) = config

@@ -2,7 +2,7 @@
 //! recorder as separate processes over iceoryx2, a summary of the deadline monitor and the
 //! tracking, and the recording.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
@@ -11,7 +11,7 @@ use rsm_hil::hil::launcher::{LaunchOptions, RunOutcome, launch, sibling_bin_dir}
 use rsm_hil::hil::recorder::PercentilesUs;
 use rsm_hil::simulation::{controller_name, cycle_count};
 
-use crate::commands::simulate::ControllerArg;
+use crate::commands::simulate::RunSelection;
 
 /// How the plant paces the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -25,17 +25,9 @@ pub enum ModeArg {
 /// Arguments of `rsm-hil run`.
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Run configuration.
-    #[arg(long, value_name = "FILE", default_value = "config/default.toml")]
-    pub config: PathBuf,
-    /// Scenario: a name in the configuration's `run.scenarios_directory`, or a TOML file
-    /// (contains `/` or ends in `.toml`; relative to the working directory). Default: the
-    /// configuration's `run.scenario`.
-    #[arg(long, value_name = "NAME|FILE")]
-    pub scenario: Option<String>,
-    /// Controller (default: the configuration's `controller.kind`).
-    #[arg(long, value_enum)]
-    pub controller: Option<ControllerArg>,
+    /// Configuration, scenario, controller.
+    #[command(flatten)]
+    pub selection: RunSelection,
     /// Pacing (default: the configuration's `run.mode`).
     #[arg(long, value_enum)]
     pub mode: Option<ModeArg>,
@@ -66,10 +58,7 @@ pub struct RunArgs {
 
 /// The configuration of `args` with its overrides applied and checked.
 fn resolve_config(args: &RunArgs) -> anyhow::Result<Config> {
-    let mut config = Config::load(&args.config)?;
-    if let Some(kind) = args.controller {
-        config.controller.kind = kind.into();
-    }
+    let mut config = args.selection.load_config()?;
     if let Some(mode) = args.mode {
         config.run.mode = match mode {
             ModeArg::Realtime => RunMode::Realtime,
@@ -92,21 +81,10 @@ fn resolve_config(args: &RunArgs) -> anyhow::Result<Config> {
             }
         }
     }
-    if let Some(scenario) = &args.scenario {
-        let is_path = scenario.contains('/') || scenario.ends_with(".toml");
-        config.run.scenario = if is_path && Path::new(scenario).is_relative() {
-            std::path::absolute(scenario)
-                .with_context(|| format!("--scenario {scenario}"))?
-                .display()
-                .to_string()
-        } else {
-            scenario.clone()
-        };
-    }
     let problems = config.problems();
     if !problems.is_empty() {
         return Err(ConfigError::Invalid {
-            path: args.config.clone(),
+            path: args.selection.config.clone(),
             problems,
         }
         .into());

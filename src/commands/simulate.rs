@@ -3,7 +3,7 @@
 
 use std::fs::File;
 use std::io::{BufWriter, Write as _};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
@@ -50,10 +50,11 @@ impl From<VsiArg> for VsiModel {
     }
 }
 
-/// Arguments of `rsm-hil simulate`.
+/// The options `run` and `simulate` share: the configuration file, the scenario and the
+/// controller.
 #[derive(Debug, Args)]
-pub struct SimulateArgs {
-    /// Run configuration (plant, controller, machine data).
+pub struct RunSelection {
+    /// Run configuration (plant, controller, machine data, run).
     #[arg(long, value_name = "FILE", default_value = "config/default.toml")]
     pub config: PathBuf,
     /// Scenario: a name in the configuration's `run.scenarios_directory`, or a TOML file
@@ -64,6 +65,53 @@ pub struct SimulateArgs {
     /// Controller (default: the configuration's `controller.kind`).
     #[arg(long, value_enum)]
     pub controller: Option<ControllerArg>,
+}
+
+impl RunSelection {
+    /// The configuration file with the `--scenario` and `--controller` overrides
+    /// ([`apply_selection`]).
+    pub fn load_config(&self) -> anyhow::Result<Config> {
+        let mut config = Config::load(&self.config)?;
+        apply_selection(
+            &mut config,
+            self.scenario.as_deref(),
+            self.controller.map(Into::into),
+        )?;
+        Ok(config)
+    }
+}
+
+/// Puts a `--scenario` and a `--controller` into `config`: a scenario file relative to the
+/// working directory becomes absolute, since the configuration resolves it (and the
+/// processes of `run` read it) elsewhere.
+pub fn apply_selection(
+    config: &mut Config,
+    scenario: Option<&str>,
+    controller: Option<ControllerKind>,
+) -> anyhow::Result<()> {
+    if let Some(kind) = controller {
+        config.controller.kind = kind;
+    }
+    if let Some(scenario) = scenario {
+        let is_path = scenario.contains('/') || scenario.ends_with(".toml");
+        config.run.scenario = if is_path && Path::new(scenario).is_relative() {
+            std::path::absolute(scenario)
+                .with_context(|| format!("--scenario {scenario}"))?
+                .display()
+                .to_string()
+        } else {
+            scenario.to_owned()
+        };
+    }
+    Ok(())
+}
+
+/// Arguments of `rsm-hil simulate`.
+#[derive(Debug, Args)]
+pub struct SimulateArgs {
+    /// Configuration, scenario, controller.
+    #[command(flatten)]
+    pub selection: RunSelection,
     /// Inverter model of the plant (default: the configuration's `plant.vsi`).
     #[arg(long, value_enum)]
     pub vsi: Option<VsiArg>,
@@ -79,38 +127,21 @@ pub struct SimulateArgs {
     pub csv: Option<PathBuf>,
 }
 
-/// The configuration of `path` with the controller and inverter overrides, its machine
-/// data and the scenario (`scenario` or the configuration's `run.scenario`).
-pub fn load_setup(
-    path: &std::path::Path,
-    scenario: Option<&str>,
-    controller: Option<ControllerKind>,
-    vsi: Option<VsiModel>,
-) -> anyhow::Result<(Config, MachineData, Scenario)> {
-    let mut config = Config::load(path)?;
-    if let Some(kind) = controller {
-        config.controller.kind = kind;
-    }
-    if let Some(vsi) = vsi {
-        config.plant.vsi = vsi;
-    }
+/// The machine data and the scenario of `config` (loaded from `path`, named in messages).
+pub fn load_setup(config: Config, path: &Path) -> anyhow::Result<(Config, MachineData, Scenario)> {
     let machine = MachineData::load(&config.machine.data_file)
         .with_context(|| format!("{}: machine.data_file", path.display()))?;
-    let scenario = match scenario {
-        Some(name) => Scenario::load_by_name_or_path(name, &config.run.scenarios_directory)?,
-        None => config.load_scenario()?,
-    };
+    let scenario = config.load_scenario()?;
     Ok((config, machine, scenario))
 }
 
 /// Runs `rsm-hil simulate`.
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
-    let (config, machine, scenario) = load_setup(
-        &args.config,
-        args.scenario.as_deref(),
-        args.controller.map(Into::into),
-        args.vsi.map(Into::into),
-    )?;
+    let mut config = args.selection.load_config()?;
+    if let Some(vsi) = args.vsi {
+        config.plant.vsi = vsi.into();
+    }
+    let (config, machine, scenario) = load_setup(config, &args.selection.config)?;
     let run = simulate(&config, &machine, scenario)?;
     let settings = MetricsSettings::default();
     let metrics = run.metrics(&settings);
