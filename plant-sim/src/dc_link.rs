@@ -17,23 +17,26 @@ pub fn supply_current_a(dc_link: &DcLinkConfig, u_dc_v: f64) -> f64 {
     ((dc_link.supply_voltage_v - u_dc_v) / dc_link.source_resistance_ohm).max(0.0)
 }
 
-/// `du_dc/dt` in V/s and the power the supply delivers into the link in W, for the total
-/// inverter DC current `i_load_a` (positive = drawn from the link). With `ideal` the
-/// voltage is constant and the source delivers (or absorbs) exactly `u_dc i_load`.
+/// `du_dc/dt` in V/s for the total inverter DC current `i_load_a` (positive = drawn from
+/// the link); zero with `ideal` (the voltage is constant).
 #[inline]
-pub fn voltage_derivative_and_supply_power(
-    dc_link: &DcLinkConfig,
-    u_dc_v: f64,
-    i_load_a: f64,
-) -> (f64, f64) {
+pub fn voltage_derivative_v_s(dc_link: &DcLinkConfig, u_dc_v: f64, i_load_a: f64) -> f64 {
     if dc_link.ideal {
-        (0.0, u_dc_v * i_load_a)
+        0.0
     } else {
-        let i_supply = supply_current_a(dc_link, u_dc_v);
-        (
-            (i_supply - i_load_a) / dc_link.capacitance_f,
-            u_dc_v * i_supply,
-        )
+        (supply_current_a(dc_link, u_dc_v) - i_load_a) / dc_link.capacitance_f
+    }
+}
+
+/// The power the supply delivers into the link in W for the total inverter DC current
+/// `i_load_a`: `u_dc i_supply`; with `ideal` exactly `u_dc i_load` (the source delivers or
+/// absorbs whatever the inverters draw).
+#[inline]
+pub fn supply_power_w(dc_link: &DcLinkConfig, u_dc_v: f64, i_load_a: f64) -> f64 {
+    if dc_link.ideal {
+        u_dc_v * i_load_a
+    } else {
+        u_dc_v * supply_current_a(dc_link, u_dc_v)
     }
 }
 
@@ -57,12 +60,10 @@ mod tests {
         assert_eq!(supply_current_a(&dc, 600.0), 0.0);
         assert!((supply_current_a(&dc, 546.0) - 20.0).abs() < 1e-12);
         // Regenerating into a link above the supply voltage charges the capacitor.
-        let (du, p) = voltage_derivative_and_supply_power(&dc, 600.0, -10.0);
-        assert!(du > 0.0 && p == 0.0);
+        assert!(voltage_derivative_v_s(&dc, 600.0, -10.0) > 0.0);
+        assert_eq!(supply_power_w(&dc, 600.0, -10.0), 0.0);
         let ideal = DcLinkConfig { ideal: true, ..dc };
-        assert_eq!(
-            voltage_derivative_and_supply_power(&ideal, 500.0, 100.0),
-            (0.0, 50_000.0)
-        );
+        assert_eq!(voltage_derivative_v_s(&ideal, 500.0, 100.0), 0.0);
+        assert_eq!(supply_power_w(&ideal, 500.0, 100.0), 50_000.0);
     }
 }

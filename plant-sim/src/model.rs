@@ -17,8 +17,10 @@
 //! The load machine (PMSM) current is integrated in its own rotor frame (angle `3 θ_m`),
 //! see [`crate::pmsm`]. Shaft and DC link as in [`crate::shaft`] and [`crate::dc_link`].
 //!
-//! The state also carries energy meters (time integrals of the power flows, integrated by
-//! the same Runge-Kutta scheme) and the period integral of the applied rotor-frame voltage.
+//! The state also carries the period integral of the applied rotor-frame voltage. With
+//! `plant.energy_meters` on, energy meters (time integrals of the power flows) are
+//! integrated by the same Runge-Kutta scheme beside it ([`Meters`]); nothing reads them
+//! back, so they change no other state bit, and off they cost nothing.
 //!
 //! # Voltages
 //!
@@ -51,7 +53,7 @@ use crate::pmsm::PmsmParams;
 use crate::shaft::ShaftParams;
 
 /// Number of state components.
-pub(crate) const STATE_LEN: usize = 17;
+pub(crate) const STATE_LEN: usize = 9;
 
 /// Index of each state component.
 pub(crate) mod idx {
@@ -66,27 +68,37 @@ pub(crate) mod idx {
     pub const THETA_M: usize = 5;
     /// DC-link voltage in V.
     pub const U_DC: usize = 6;
-    /// Energy meters in J.
-    pub const E_SUPPLY: usize = 7;
-    pub const E_RSM_DC: usize = 8;
-    pub const E_RSM_COPPER: usize = 9;
-    pub const W_RSM_MECH: usize = 10;
-    pub const E_PMSM_DC: usize = 11;
-    pub const E_PMSM_COPPER: usize = 12;
-    pub const W_PMSM_MECH: usize = 13;
-    pub const W_FRICTION: usize = 14;
     /// Integral of the applied RSM rotor-frame voltage d, q in V*s (reset every period).
-    pub const U_D_INTEGRAL: usize = 15;
-    pub const U_Q_INTEGRAL: usize = 16;
+    pub const U_D_INTEGRAL: usize = 7;
+    pub const U_Q_INTEGRAL: usize = 8;
 }
+
+/// Index of each energy meter in [`Meters`] (J).
+pub(crate) mod meter {
+    /// Delivered by the supply into the DC link.
+    pub const SUPPLY: usize = 0;
+    /// Drawn by the RSM inverter, RSM copper losses, RSM mechanical work.
+    pub const RSM_DC: usize = 1;
+    pub const RSM_COPPER: usize = 2;
+    pub const RSM_MECHANICAL: usize = 3;
+    /// Drawn by the load-machine inverter, its copper losses, its mechanical work.
+    pub const PMSM_DC: usize = 4;
+    pub const PMSM_COPPER: usize = 5;
+    pub const PMSM_MECHANICAL: usize = 6;
+    /// Work of the friction torque.
+    pub const FRICTION: usize = 7;
+}
+
+/// The energy meters, time integrals of the power flows in J (see [`meter`]).
+pub(crate) type Meters = SVector<f64, 8>;
 
 /// The state vector (see the module documentation and [`idx`]).
 pub(crate) type State = SVector<f64, STATE_LEN>;
 
 /// Number of leading state components the right-hand side depends on (flux, PMSM
-/// current, speed, angle, DC link); the rest are quadratures (energy meters, voltage
-/// integral) that nothing reads back, so the integrator needs their stage values only in
-/// the final combination.
+/// current, speed, angle, DC link); the rest is a quadrature (the voltage integral) that
+/// nothing reads back, so the integrator needs its stage values only in the final
+/// combination.
 pub(crate) const DYNAMIC_LEN: usize = 7;
 
 /// The leading [`DYNAMIC_LEN`] components of a state (what the right-hand side reads).
@@ -138,7 +150,8 @@ pub(crate) struct Outputs {
     pub rsm_rotation: UnitComplex<f64>,
 }
 
-/// The right-hand side at one stage, with what the next stage state needs.
+/// The right-hand side at one stage, with what the next stage state and the energy meters
+/// need.
 #[derive(Clone, Copy, Debug)]
 struct Rates {
     /// `dx/dt`.
@@ -147,6 +160,25 @@ struct Rates {
     i_rsm_dq_a: Vector2<f64>,
     /// `dψ/dt + R_s i = u - ω_el J ψ` in V.
     dpsi_without_r: Vector2<f64>,
+    /// The stage quantities the power flows are formed of ([`Model::power_w`], only with
+    /// the energy meters on).
+    power: StagePower,
+}
+
+/// The quantities of one stage the power flows are formed of.
+#[derive(Clone, Copy, Debug)]
+struct StagePower {
+    u_dc_v: f64,
+    omega_m_rad_s: f64,
+    /// DC-side currents of both inverters in A.
+    i_dc_rsm_a: f64,
+    i_dc_pmsm_a: f64,
+    /// Rotor-frame currents in A (the load machine's zero while it is off).
+    i_rsm_dq_a: Vector2<f64>,
+    i_pmsm_dq_a: Vector2<f64>,
+    torque_rsm_nm: f64,
+    torque_pmsm_nm: f64,
+    torque_friction_nm: f64,
 }
 
 /// What the stages of one integration step share: the inverters' vectors (per volt of DC
@@ -172,6 +204,8 @@ pub(crate) struct Model<M> {
     pub max_step_s: f64,
     /// The Runge-Kutta method of each step.
     pub integrator: Integrator,
+    /// The energy meters since the start, when they are integrated (`plant.energy_meters`).
+    pub meters: Option<Meters>,
     /// `1 / shaft.inertia_kg_m2`.
     inverse_inertia_per_kg_m2: f64,
     /// `1 / pmsm.stator_inductance_h`.
@@ -211,6 +245,7 @@ impl<M: FluxModel> Model<M> {
         shaft: ShaftParams,
         max_step_s: f64,
         integrator: Integrator,
+        energy_meters: bool,
         theta_m_rad: f64,
     ) -> Self {
         Self {
@@ -228,6 +263,7 @@ impl<M: FluxModel> Model<M> {
             shaft,
             max_step_s,
             integrator,
+            meters: energy_meters.then(Meters::zeros),
             i_guess_a: Vector2::zeros(),
             out_of_map_count: 0,
             inverse_failure_count: 0,
@@ -338,7 +374,7 @@ impl<M: FluxModel> Model<M> {
 
         // Load machine (off with the ideal speed source).
         let i_pmsm = Vector2::new(x[idx::I_PMSM_D], x[idx::I_PMSM_Q]);
-        let (di_pmsm, i_dc_pmsm, torque_pmsm, p_pmsm_copper) = if free {
+        let (di_pmsm, i_dc_pmsm, torque_pmsm, i_pmsm_on) = if free {
             let leg_dq = self.pmsm_angle.rotor_frame_in_step(
                 self.pmsm.pole_pairs * theta,
                 &drive.pmsm_leg_ab_per_v,
@@ -354,10 +390,10 @@ impl<M: FluxModel> Model<M> {
                 di,
                 1.5 * leg_dq.dot(&i_pmsm),
                 self.pmsm.torque_nm(&i_pmsm),
-                1.5 * self.pmsm.stator_resistance_ohm * i_pmsm.norm_squared(),
+                i_pmsm,
             )
         } else {
-            (Vector2::zeros(), 0.0, 0.0, 0.0)
+            (Vector2::zeros(), 0.0, 0.0, Vector2::zeros())
         };
 
         // Shaft.
@@ -369,33 +405,44 @@ impl<M: FluxModel> Model<M> {
         };
 
         // DC link.
-        let (du_dc, p_supply) =
-            dc_link::voltage_derivative_and_supply_power(&self.dc_link, u_dc, i_dc_rsm + i_dc_pmsm);
+        let du_dc = dc_link::voltage_derivative_v_s(&self.dc_link, u_dc, i_dc_rsm + i_dc_pmsm);
 
         Rates {
             // In the order of `idx`.
             dx: State::from([
-                dpsi.x,
-                dpsi.y,
-                di_pmsm.x,
-                di_pmsm.y,
-                domega,
-                omega,
-                du_dc,
-                p_supply,
-                u_dc * i_dc_rsm,
-                1.5 * self.rsm_resistance_ohm * i.norm_squared(),
-                torque_rsm * omega,
-                u_dc * i_dc_pmsm,
-                p_pmsm_copper,
-                torque_pmsm * omega,
-                torque_friction * omega,
-                u_dq.x,
-                u_dq.y,
+                dpsi.x, dpsi.y, di_pmsm.x, di_pmsm.y, domega, omega, du_dc, u_dq.x, u_dq.y,
             ]),
             i_rsm_dq_a: i,
             dpsi_without_r,
+            power: StagePower {
+                u_dc_v: u_dc,
+                omega_m_rad_s: omega,
+                i_dc_rsm_a: i_dc_rsm,
+                i_dc_pmsm_a: i_dc_pmsm,
+                i_rsm_dq_a: i,
+                i_pmsm_dq_a: i_pmsm_on,
+                torque_rsm_nm: torque_rsm,
+                torque_pmsm_nm: torque_pmsm,
+                torque_friction_nm: torque_friction,
+            },
         }
+    }
+
+    /// The power flows of one stage in W, the rates of the energy meters (in the order of
+    /// [`meter`]).
+    #[inline(always)]
+    fn power_w(&self, p: &StagePower) -> Meters {
+        let (u_dc, omega) = (p.u_dc_v, p.omega_m_rad_s);
+        Meters::from([
+            dc_link::supply_power_w(&self.dc_link, u_dc, p.i_dc_rsm_a + p.i_dc_pmsm_a),
+            u_dc * p.i_dc_rsm_a,
+            1.5 * self.rsm_resistance_ohm * p.i_rsm_dq_a.norm_squared(),
+            p.torque_rsm_nm * omega,
+            u_dc * p.i_dc_pmsm_a,
+            1.5 * self.pmsm.stator_resistance_ohm * p.i_pmsm_dq_a.norm_squared(),
+            p.torque_pmsm_nm * omega,
+            p.torque_friction_nm * omega,
+        ])
     }
 
     /// The dynamic part of the stage state `x0 + a k` for the stage rates `k` (`a` = the
@@ -450,21 +497,30 @@ impl<M: FluxModel> Model<M> {
 
     /// One Bogacki-Shampine step of length `h` (third order, Simulink's `ode3`): stages at
     /// `0, h/2, 3h/4`, `x + h (2 k1 + 3 k2 + 4 k3) / 9`. Stage states are formed for the
-    /// dynamic components only (the quadratures' stage values are never read).
+    /// dynamic components only (the quadratures' stage values are never read). With
+    /// `METERS` the energy meters advance by the same weights.
     #[inline(always)]
-    fn bogacki_shampine_step(&mut self, x: &mut State, h: f64, drive: &Drive) {
+    fn bogacki_shampine_step<const METERS: bool>(&mut self, x: &mut State, h: f64, drive: &Drive) {
         let frame = self.begin_step(x, drive);
         let x0 = dynamic(x);
         let k1 = self.first_stage(&x0, drive, &frame);
         let k2 = self.derivative(&self.stage_state(&x0, &k1, 0.5 * h), drive, &frame);
         let k3 = self.derivative(&self.stage_state(&x0, &k2, 0.75 * h), drive, &frame);
         *x += (k1.dx * 2.0 + k2.dx * 3.0 + k3.dx * 4.0) * (h / 9.0);
+        if METERS {
+            let increment = (self.power_w(&k1.power) * 2.0
+                + self.power_w(&k2.power) * 3.0
+                + self.power_w(&k3.power) * 4.0)
+                * (h / 9.0);
+            self.meters = self.meters.map(|m| m + increment);
+        }
     }
 
     /// One classical RK4 step of length `h`: `x + h (k1 + 2 k2 + 2 k3 + k4) / 6`, stage
-    /// states for the dynamic components only.
+    /// states for the dynamic components only; with `METERS` the energy meters advance by
+    /// the same weights.
     #[inline(always)]
-    fn rk4_step(&mut self, x: &mut State, h: f64, drive: &Drive) {
+    fn rk4_step<const METERS: bool>(&mut self, x: &mut State, h: f64, drive: &Drive) {
         let frame = self.begin_step(x, drive);
         let x0 = dynamic(x);
         let k1 = self.first_stage(&x0, drive, &frame);
@@ -472,6 +528,13 @@ impl<M: FluxModel> Model<M> {
         let k3 = self.derivative(&self.stage_state(&x0, &k2, 0.5 * h), drive, &frame);
         let k4 = self.derivative(&self.stage_state(&x0, &k3, h), drive, &frame);
         *x += (k1.dx + (k2.dx + k3.dx) * 2.0 + k4.dx) * (h / 6.0);
+        if METERS {
+            let increment = (self.power_w(&k1.power)
+                + (self.power_w(&k2.power) + self.power_w(&k3.power)) * 2.0
+                + self.power_w(&k4.power))
+                * (h / 6.0);
+            self.meters = self.meters.map(|m| m + increment);
+        }
     }
 
     /// Integrates `duration_s` under a constant `drive` in equal steps of at most
@@ -494,19 +557,23 @@ impl<M: FluxModel> Model<M> {
         let ratio = duration_s / self.max_step_s;
         let steps = (ratio * (1.0 - 1e-12)).ceil().max(1.0) as u64;
         let h = duration_s / steps as f64;
-        match self.integrator {
-            Integrator::BogackiShampine => {
-                for n in 1..=steps {
-                    self.bogacki_shampine_step(x, h, drive);
-                    observer(self, h * n as f64, x);
-                }
+        // One loop per method and metering (a compile-time choice: without the meters
+        // the stages' power flows are never formed).
+        let mut repeat = |model: &mut Self, step: fn(&mut Self, &mut State, f64, &Drive)| {
+            for n in 1..=steps {
+                step(model, x, h, drive);
+                observer(model, h * n as f64, x);
             }
-            Integrator::Rk4 => {
-                for n in 1..=steps {
-                    self.rk4_step(x, h, drive);
-                    observer(self, h * n as f64, x);
-                }
+        };
+        match (self.integrator, self.meters.is_some()) {
+            (Integrator::BogackiShampine, false) => {
+                repeat(self, Self::bogacki_shampine_step::<false>)
             }
+            (Integrator::BogackiShampine, true) => {
+                repeat(self, Self::bogacki_shampine_step::<true>)
+            }
+            (Integrator::Rk4, false) => repeat(self, Self::rk4_step::<false>),
+            (Integrator::Rk4, true) => repeat(self, Self::rk4_step::<true>),
         }
     }
 }

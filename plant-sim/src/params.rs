@@ -36,6 +36,8 @@ pub struct PlantParams {
     pub vsi: VsiModel,
     /// Dead time of the RSM inverter in s (switching model only).
     pub dead_time_s: f64,
+    /// Whether the energy meters are integrated (`plant.energy_meters`, off).
+    pub energy_meters: bool,
     /// RSM pole pairs (2).
     pub rsm_pole_pairs: f64,
     /// RSM stator resistance in ohm (0.45, the machine data's plant value).
@@ -122,6 +124,7 @@ impl PlantParams {
             integrator: plant.integrator,
             vsi: plant.vsi,
             dead_time_s: plant.dead_time_s,
+            energy_meters: plant.energy_meters,
             rsm_pole_pairs: f64::from(machine.rsm.pole_pairs),
             rsm_resistance_ohm: machine.rsm.stator_resistance_ohm,
             current_box: flux_map.current_box(),

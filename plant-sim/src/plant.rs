@@ -44,12 +44,15 @@ use rsm_machine::FluxModel;
 use rsm_machine::fem::{FemFluxMap, MachineData};
 
 use crate::error::PlantError;
-use crate::model::{Drive, Model, Outputs, RsmSource, ShaftDrive, State, dynamic, idx};
+use crate::model::{
+    Drive, Meters, Model, Outputs, RsmSource, ShaftDrive, State, dynamic, idx, meter,
+};
 use crate::params::{PlantParams, ShaftMode};
 use crate::pmsm::{PmsmCommand, PmsmController};
 use crate::sensors::{Sensors, wrap_angle_rad};
 
-/// Time integrals of the power flows since t = 0, in J (integrated with the state).
+/// Time integrals of the power flows since t = 0, in J (integrated with the state when
+/// `plant.energy_meters` is on).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct EnergyMeters {
     /// Delivered by the supply into the DC link (at the capacitor node; with the ideal DC
@@ -96,8 +99,8 @@ pub struct InternalSample {
     pub omega_m_rad_s: f64,
     /// DC-link voltage in V.
     pub u_dc_v: f64,
-    /// Energy meters.
-    pub energy: EnergyMeters,
+    /// Energy meters (`None` unless `plant.energy_meters` is on).
+    pub energy: Option<EnergyMeters>,
 }
 
 /// The bench emulator: RSM on a flux map (the FEM map by default), RSM inverter, DC link,
@@ -188,6 +191,7 @@ impl<M: FluxModel> Plant<M> {
             params.shaft.clone(),
             params.internal_step_s,
             params.integrator,
+            params.energy_meters,
             params.start_angle_rad,
         );
         let pmsm = PmsmController::new(params.pmsm, &params.load_machine, period_s, start_speed);
@@ -238,9 +242,9 @@ impl<M: FluxModel> Plant<M> {
         self.k
     }
 
-    /// The energy meters.
-    pub fn energy(&self) -> EnergyMeters {
-        energy_of(&self.x)
+    /// The energy meters, `None` unless `plant.energy_meters` is on.
+    pub fn energy(&self) -> Option<EnergyMeters> {
+        self.model.meters.as_ref().map(energy_of)
     }
 
     /// The diagnostic counters.
@@ -489,7 +493,7 @@ impl<M: FluxModel> Plant<M> {
                             i_dq_a: model.rsm_current_peek_a(&psi),
                             omega_m_rad_s: state[idx::OMEGA_M],
                             u_dc_v: state[idx::U_DC],
-                            energy: energy_of(state),
+                            energy: model.meters.as_ref().map(energy_of),
                         });
                     })
             }
@@ -586,15 +590,15 @@ impl<M: FluxModel> Plant<M> {
     }
 }
 
-fn energy_of(x: &State) -> EnergyMeters {
+fn energy_of(meters: &Meters) -> EnergyMeters {
     EnergyMeters {
-        supply_j: x[idx::E_SUPPLY],
-        rsm_dc_j: x[idx::E_RSM_DC],
-        rsm_copper_j: x[idx::E_RSM_COPPER],
-        rsm_mechanical_j: x[idx::W_RSM_MECH],
-        pmsm_dc_j: x[idx::E_PMSM_DC],
-        pmsm_copper_j: x[idx::E_PMSM_COPPER],
-        pmsm_mechanical_j: x[idx::W_PMSM_MECH],
-        friction_j: x[idx::W_FRICTION],
+        supply_j: meters[meter::SUPPLY],
+        rsm_dc_j: meters[meter::RSM_DC],
+        rsm_copper_j: meters[meter::RSM_COPPER],
+        rsm_mechanical_j: meters[meter::RSM_MECHANICAL],
+        pmsm_dc_j: meters[meter::PMSM_DC],
+        pmsm_copper_j: meters[meter::PMSM_COPPER],
+        pmsm_mechanical_j: meters[meter::PMSM_MECHANICAL],
+        friction_j: meters[meter::FRICTION],
     }
 }

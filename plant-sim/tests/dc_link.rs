@@ -79,6 +79,11 @@ fn capacitor_charges_with_time_constant_rc_and_the_diode_blocks() {
     }
 }
 
+/// The supply's energy meter (the meters are on in [`torque_step`]).
+fn supply_energy_j(plant: &Plant) -> f64 {
+    plant.energy().expect("energy meters on").supply_j
+}
+
 /// The torque-step run: 20 ms at zero torque, then 58 N*m. Returns (t, true u_dc,
 /// measured u_dc) per period, the power the supply delivers over the last 10 ms in W and
 /// the time-mean DC-link voltage over the same window.
@@ -87,6 +92,7 @@ fn torque_step(ideal: bool, vsi: VsiModel) -> (Vec<(f64, f64, f64)>, f64, f64) {
     config.plant.dc_link.ideal = ideal;
     config.plant.vsi = vsi;
     config.plant.start.mode = StartMode::AtSpeed;
+    config.plant.energy_meters = true;
     let mut plant = Plant::new(&config, &machine, 157.0).expect("plant builds");
     let mut tracker = common::FluxTracker::new(&machine, plant.period_s());
     let i_58 = common::mtpa_current_a(&machine, 58.0);
@@ -115,12 +121,12 @@ fn torque_step(ideal: bool, vsi: VsiModel) -> (Vec<(f64, f64, f64)>, f64, f64) {
         pending = tracker.actuation(&truth, &i_ref);
         trace.push((truth.t_s, truth.u_dc_v, m.u_dc_v));
         if k == periods - 41 {
-            window_start = (truth.t_s, plant.energy().supply_j);
+            window_start = (truth.t_s, supply_energy_j(&plant));
         }
     }
     let t_end = plant.time_s();
     let window_s = t_end - window_start.0;
-    let supply_power_w = (plant.energy().supply_j - window_start.1) / window_s;
+    let supply_power_w = (supply_energy_j(&plant) - window_start.1) / window_s;
     (trace, supply_power_w, u_integral / window_s)
 }
 

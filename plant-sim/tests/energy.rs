@@ -26,6 +26,7 @@ mod common;
 
 use nalgebra::Vector2;
 use rsm_config::{Integrator, StartMode, VsiModel};
+use rsm_machine::fem::MachineData;
 use rsm_plant::{EnergyMeters, Plant};
 
 struct Balance {
@@ -44,7 +45,14 @@ struct Balance {
     u_dc_min_v: f64,
 }
 
-fn transient(vsi: VsiModel, integrator: Integrator, internal_step_s: f64) -> Balance {
+/// The plant of the transients, at speed with every power flow active (DC-link sag,
+/// friction, load machine).
+fn bench_at_speed(
+    vsi: VsiModel,
+    integrator: Integrator,
+    internal_step_s: f64,
+    energy_meters: bool,
+) -> (Plant, MachineData) {
     let (mut config, machine) = common::default_setup();
     config.plant.vsi = vsi;
     config.plant.integrator = integrator;
@@ -52,7 +60,13 @@ fn transient(vsi: VsiModel, integrator: Integrator, internal_step_s: f64) -> Bal
     config.plant.start.mode = StartMode::AtSpeed;
     config.plant.dc_link.ideal = false;
     config.plant.shaft.friction = true;
-    let mut plant = Plant::new(&config, &machine, 157.0).expect("plant builds");
+    config.plant.energy_meters = energy_meters;
+    let plant = Plant::new(&config, &machine, 157.0).expect("plant builds");
+    (plant, machine)
+}
+
+fn transient(vsi: VsiModel, integrator: Integrator, internal_step_s: f64) -> Balance {
+    let (mut plant, machine) = bench_at_speed(vsi, integrator, internal_step_s, true);
     let mut tracker = common::FluxTracker::new(&machine, plant.period_s());
     let i_58 = common::mtpa_current_a(&machine, 58.0);
     let i_29 = common::mtpa_current_a(&machine, 29.0);
@@ -79,7 +93,7 @@ fn transient(vsi: VsiModel, integrator: Integrator, internal_step_s: f64) -> Bal
         pending = tracker.actuation(&truth, &i_ref);
     }
     let end = plant.truth();
-    let e = plant.energy();
+    let e = plant.energy().expect("energy meters on");
     let w_mag_j: f64 = path
         .windows(2)
         .map(|w| 1.5 * 0.5 * (w[0].1 + w[1].1).dot(&(w[1].0 - w[0].0)))
@@ -161,4 +175,41 @@ fn energy_is_conserved_over_a_torque_transient() {
             }
         }
     }
+}
+
+/// The energy meters are an instrument: with `plant.energy_meters` off (the default) there
+/// are none, and switching them on changes no bit of the simulation (they do not feed
+/// back), through a transient that exercises every power flow (switching inverter, DC-link
+/// sag, friction, load machine).
+#[test]
+fn energy_meters_change_no_bit_of_the_simulation() {
+    let run = |energy_meters: bool| {
+        let (mut plant, machine) = bench_at_speed(
+            VsiModel::Switching,
+            Integrator::BogackiShampine,
+            1e-5,
+            energy_meters,
+        );
+        let mut tracker = common::FluxTracker::new(&machine, plant.period_s());
+        let i_58 = common::mtpa_current_a(&machine, 58.0);
+        let mut applied = common::zero_actuation();
+        let mut pending = tracker.actuation(&plant.truth(), &i_58);
+        let mut bits = Vec::new();
+        let mut samples_with_meters = 0;
+        for _ in 0..80 {
+            let (m, truth) = plant.step_observed(&applied, 157.0, &mut |sample| {
+                samples_with_meters += usize::from(sample.energy.is_some());
+            });
+            bits.push((m.value_bits(), truth.value_bits()));
+            applied = pending;
+            pending = tracker.actuation(&truth, &i_58);
+        }
+        (bits, plant.energy(), samples_with_meters)
+    };
+    let (bits_off, energy_off, samples_off) = run(false);
+    let (bits_on, energy_on, samples_on) = run(true);
+    assert!(energy_off.is_none() && samples_off == 0);
+    let energy_on = energy_on.expect("energy meters on");
+    assert!(energy_on.rsm_dc_j > 10.0 && energy_on.friction_j < 0.0 && samples_on > 80 * 25);
+    assert_eq!(bits_off, bits_on);
 }

@@ -61,6 +61,9 @@ struct Patch {
     corner_a: Vector2<f64>,
     width_a: Vector2<f64>,
     inverse_width_per_a: Vector2<f64>,
+    /// Whether the cell has a neighbour on every side: a solution in it (local coordinates
+    /// within [`CELL_EDGE_TOLERANCE`] of `[0, 1]`) then lies in the table.
+    interior: bool,
 }
 
 /// `a x b = a_1 b_2 - a_2 b_1`.
@@ -70,7 +73,12 @@ fn cross(a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
 }
 
 impl Patch {
-    fn new(corners: &CellCorners, corner_a: Vector2<f64>, width_a: Vector2<f64>) -> Self {
+    fn new(
+        corners: &CellCorners,
+        corner_a: Vector2<f64>,
+        width_a: Vector2<f64>,
+        interior: bool,
+    ) -> Self {
         let [d, q] = corners;
         let e = Vector2::new(d[1] - d[0], q[1] - q[0]);
         let f = Vector2::new(d[2] - d[0], q[2] - q[0]);
@@ -86,6 +94,7 @@ impl Patch {
             corner_a,
             width_a,
             inverse_width_per_a: width_a.map(|w| 1.0 / w),
+            interior,
         }
     }
 }
@@ -189,10 +198,13 @@ impl FemFluxMap {
                 let (j, k) = (index % i_d.cells(), index / i_d.cells());
                 let (x0, width_d, _) = i_d.cell_origin(j);
                 let (y0, width_q, _) = i_q.cell_origin(k);
+                let interior = (1..i_d.cells().saturating_sub(1)).contains(&j)
+                    && (1..i_q.cells().saturating_sub(1)).contains(&k);
                 Patch::new(
                     corners,
                     Vector2::new(x0, y0),
                     Vector2::new(width_d, width_q),
+                    interior,
                 )
             })
             .collect();
@@ -313,7 +325,7 @@ impl FemFluxMap {
     ) -> BilinearSolution<'m> {
         let unclamped = patch.corner_a + patch.width_a.component_mul(&Vector2::new(u, v));
         // At the table edge the tolerated overshoot is clamped away: evaluate there.
-        let (i_dq_a, u, v) = if self.current_box.contains(&unclamped) {
+        let (i_dq_a, u, v) = if patch.interior || self.current_box.contains(&unclamped) {
             (unclamped, u, v)
         } else {
             let i_dq_a = self.current_box.clamp(&unclamped);
