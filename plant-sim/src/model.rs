@@ -160,12 +160,13 @@ struct Rates {
     i_rsm_dq_a: Vector2<f64>,
     /// `dψ/dt + R_s i = u - ω_el J ψ` in V.
     dpsi_without_r: Vector2<f64>,
-    /// The stage quantities the power flows are formed of ([`Model::power_w`], only with
-    /// the energy meters on).
+    /// The other stage quantities the power flows are formed of ([`Model::power_w`], only
+    /// with the energy meters on).
     power: StagePower,
 }
 
-/// The quantities of one stage the power flows are formed of.
+/// The quantities of one stage the power flows are formed of, besides the RSM current
+/// ([`Rates::i_rsm_dq_a`]).
 #[derive(Clone, Copy, Debug)]
 struct StagePower {
     u_dc_v: f64,
@@ -173,8 +174,7 @@ struct StagePower {
     /// DC-side currents of both inverters in A.
     i_dc_rsm_a: f64,
     i_dc_pmsm_a: f64,
-    /// Rotor-frame currents in A (the load machine's zero while it is off).
-    i_rsm_dq_a: Vector2<f64>,
+    /// The load machine's rotor-frame current in A (zero while it is off).
     i_pmsm_dq_a: Vector2<f64>,
     torque_rsm_nm: f64,
     torque_pmsm_nm: f64,
@@ -419,7 +419,6 @@ impl<M: FluxModel> Model<M> {
                 omega_m_rad_s: omega,
                 i_dc_rsm_a: i_dc_rsm,
                 i_dc_pmsm_a: i_dc_pmsm,
-                i_rsm_dq_a: i,
                 i_pmsm_dq_a: i_pmsm_on,
                 torque_rsm_nm: torque_rsm,
                 torque_pmsm_nm: torque_pmsm,
@@ -431,12 +430,13 @@ impl<M: FluxModel> Model<M> {
     /// The power flows of one stage in W, the rates of the energy meters (in the order of
     /// [`meter`]).
     #[inline(always)]
-    fn power_w(&self, p: &StagePower) -> Meters {
+    fn power_w(&self, k: &Rates) -> Meters {
+        let p = &k.power;
         let (u_dc, omega) = (p.u_dc_v, p.omega_m_rad_s);
         Meters::from([
             dc_link::supply_power_w(&self.dc_link, u_dc, p.i_dc_rsm_a + p.i_dc_pmsm_a),
             u_dc * p.i_dc_rsm_a,
-            1.5 * self.rsm_resistance_ohm * p.i_rsm_dq_a.norm_squared(),
+            1.5 * self.rsm_resistance_ohm * k.i_rsm_dq_a.norm_squared(),
             p.torque_rsm_nm * omega,
             u_dc * p.i_dc_pmsm_a,
             1.5 * self.pmsm.stator_resistance_ohm * p.i_pmsm_dq_a.norm_squared(),
@@ -508,11 +508,12 @@ impl<M: FluxModel> Model<M> {
         let k3 = self.derivative(&self.stage_state(&x0, &k2, 0.75 * h), drive, &frame);
         *x += (k1.dx * 2.0 + k2.dx * 3.0 + k3.dx * 4.0) * (h / 9.0);
         if METERS {
-            let increment = (self.power_w(&k1.power) * 2.0
-                + self.power_w(&k2.power) * 3.0
-                + self.power_w(&k3.power) * 4.0)
-                * (h / 9.0);
-            self.meters = self.meters.map(|m| m + increment);
+            let increment =
+                (self.power_w(&k1) * 2.0 + self.power_w(&k2) * 3.0 + self.power_w(&k3) * 4.0)
+                    * (h / 9.0);
+            if let Some(meters) = self.meters.as_mut() {
+                *meters += increment;
+            }
         }
     }
 
@@ -529,11 +530,13 @@ impl<M: FluxModel> Model<M> {
         let k4 = self.derivative(&self.stage_state(&x0, &k3, h), drive, &frame);
         *x += (k1.dx + (k2.dx + k3.dx) * 2.0 + k4.dx) * (h / 6.0);
         if METERS {
-            let increment = (self.power_w(&k1.power)
-                + (self.power_w(&k2.power) + self.power_w(&k3.power)) * 2.0
-                + self.power_w(&k4.power))
+            let increment = (self.power_w(&k1)
+                + (self.power_w(&k2) + self.power_w(&k3)) * 2.0
+                + self.power_w(&k4))
                 * (h / 6.0);
-            self.meters = self.meters.map(|m| m + increment);
+            if let Some(meters) = self.meters.as_mut() {
+                *meters += increment;
+            }
         }
     }
 
