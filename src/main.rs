@@ -78,6 +78,23 @@ enum Command {
     /// deadline misses, turnaround p50/p99/p99.9/max with its breakdown, the tracking error
     /// and the recording. Exits non-zero naming the process if one of them fails.
     Run(commands::run::RunArgs),
+    /// The plant emulator behind the wire: an I/O board stand-in for `run --plant bridge`.
+    ///
+    /// Listens on a UDP address for a bridge's HELLO (wire protocol v1,
+    /// docs/wire-protocol.md), then runs the plant emulator of the configuration as a board
+    /// would: realtime, it owns the period clock and applies each actuation that arrived
+    /// before the update instant over the next period (else holds or zeroes it); lockstep, it
+    /// waits for each actuation. It enters the safe state (zero vector, load-machine torque
+    /// off) on its own watchdog. Runnable on another host.
+    IoEndpoint(commands::io_endpoint::IoEndpointArgs),
+    /// A UDP relay with seeded impairments, for testing a bridge and a board.
+    ///
+    /// Relays datagrams between a host (which sends to --listen) and a board (--forward),
+    /// dropping, duplicating, reordering, delaying or corrupting them with the given
+    /// probabilities, decided per datagram from --seed (the same seed gives the same
+    /// decisions). Prints the counts of each impairment per direction as JSON at the end
+    /// (SIGINT/SIGTERM or --duration-s). The kernel's netem is not needed.
+    Impair(rsm_impair::ImpairArgs),
 }
 
 fn main() -> ExitCode {
@@ -93,6 +110,8 @@ fn main() -> ExitCode {
         Command::Run(args) => commands::run::run(args),
         Command::Replay(args) => commands::replay::run(args),
         Command::Report(args) => commands::report::run(args),
+        Command::IoEndpoint(args) => return commands::io_endpoint::run(args),
+        Command::Impair(args) => return commands::impair(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

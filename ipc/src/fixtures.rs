@@ -110,6 +110,17 @@ impl Fixture for CycleTiming {
             feedback_ns: u(k, 8),
             transport_out_ns: u(k, 9),
             flags: u(k, 10),
+            wire_in_ns: u(k, 11),
+            wire_out_ns: u(k, 12),
+            board_status: u(k, 13),
+            frames_lost: u(k, 14),
+            frames_duplicated: u(k, 15),
+            frames_reordered: u(k, 16),
+            frames_bad_crc: u(k, 17),
+            frames_malformed: u(k, 18),
+            frames_wrong_session: u(k, 19),
+            acts_late: u(k, 20),
+            acts_missing: u(k, 21),
         }
     }
 }

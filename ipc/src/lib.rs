@@ -306,12 +306,17 @@ pub mod cycle_flags {
 }
 
 /// The deadline monitor's record of cycle k, published by the plant when actuation k has
-/// arrived (or its deadline has passed). All instants in ns of CLOCK_MONOTONIC; all
-/// durations in ns. `turnaround_ns = transport_in_ns + ekf_ns + feedback_ns + (controller
-/// overhead) + transport_out_ns`.
+/// arrived (or its deadline has passed), or by the bridge when the board's report on ACT k
+/// (in MEAS k+1) has arrived. All instants in ns of CLOCK_MONOTONIC; all durations in ns.
+/// `turnaround_ns = wire_in_ns + transport_in_ns + ekf_ns + feedback_ns + (controller
+/// overhead) + transport_out_ns + wire_out_ns`, the wire terms being zero without a bridge.
+///
+/// Version 2 appends the wire's fields (zero in an emulator run) to the 11 words of
+/// version 1, which recordings of the previous version hold: their reader pads them with
+/// zeros.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("rsm_hil::CycleTiming.v1")]
+#[type_name("rsm_hil::CycleTiming.v2")]
 pub struct CycleTiming {
     /// Sequence number k of the sampling instant this cycle started with.
     pub seq: u64,
@@ -335,11 +340,40 @@ pub struct CycleTiming {
     pub transport_out_ns: u64,
     /// Bit flags, see [`cycle_flags`].
     pub flags: u64,
+    /// Wire board -> bridge in ns (estimated: half the wire's round trip; 0 without a bridge).
+    pub wire_in_ns: u64,
+    /// Wire bridge -> board in ns (estimated: half the wire's round trip; 0 without a bridge).
+    pub wire_out_ns: u64,
+    /// The board's status bits of the period after this cycle (wire protocol v1
+    /// `board_status`: actuation held, late, trip, watchdog safe state, zeroed).
+    pub board_status: u64,
+    /// MEAS frames lost so far (sequence gaps not filled later), cumulative.
+    pub frames_lost: u64,
+    /// Frames received twice so far, cumulative.
+    pub frames_duplicated: u64,
+    /// Frames that arrived after a later one so far (dropped), cumulative.
+    pub frames_reordered: u64,
+    /// Datagrams with a bad CRC-32 so far, cumulative.
+    pub frames_bad_crc: u64,
+    /// Datagrams that are no valid frame otherwise (magic, version, length, kind), cumulative.
+    pub frames_malformed: u64,
+    /// Frames of another session or of a stale period so far, cumulative.
+    pub frames_wrong_session: u64,
+    /// ACTs that reached the board after their update instant so far (the board's count).
+    pub acts_late: u64,
+    /// Periods the board ran without their ACT so far, held or zeroed (the board's count).
+    pub acts_missing: u64,
 }
 
 impl SampleType for CycleTiming {
-    const TYPE_NAME: &'static str = "rsm_hil::CycleTiming.v1";
+    const TYPE_NAME: &'static str = "rsm_hil::CycleTiming.v2";
 }
+
+/// The type name of the previous layout of [`CycleTiming`] (its first 11 words), which
+/// recordings of earlier versions hold.
+pub const CYCLE_TIMING_V1_TYPE_NAME: &str = "rsm_hil::CycleTiming.v1";
+/// Words of [`CYCLE_TIMING_V1_TYPE_NAME`]'s layout.
+pub const CYCLE_TIMING_V1_WORDS: usize = 11;
 
 #[cfg(test)]
 mod tests {
@@ -353,7 +387,7 @@ mod tests {
         assert_eq!(size_of::<Actuation>(), 13 * 8);
         assert_eq!(size_of::<ControllerState>(), 19 * 8);
         assert_eq!(size_of::<PlantTruth>(), 13 * 8);
-        assert_eq!(size_of::<CycleTiming>(), 11 * 8);
+        assert_eq!(size_of::<CycleTiming>(), 22 * 8);
     }
 
     /// The iceoryx2 type name (from `#[type_name]`) is the versioned [`SampleType::TYPE_NAME`].

@@ -205,6 +205,9 @@ struct ChannelOf {
     stream: Stream,
     topic: String,
     message_len: usize,
+    /// Zero bytes appended to each body: a channel of a previous layout that is a prefix of
+    /// the current one (`CycleTiming.v1`).
+    pad: usize,
 }
 
 struct Parser<'p> {
@@ -453,6 +456,7 @@ impl Parser<'_> {
                 let stream = self.recording.streams.entry(channel.stream).or_default();
                 stream.log_times_ns.push(header.log_time);
                 stream.bodies.extend_from_slice(body);
+                stream.bodies.extend(std::iter::repeat_n(0_u8, channel.pad));
                 self.recording.integrity.messages_read += 1;
             }
             Record::Attachment { header, data, .. } if header.name == CONFIG_ATTACHMENT => {
@@ -494,7 +498,13 @@ impl Parser<'_> {
                 .map_or(name.to_owned(), |(b, _)| b.to_owned())
         };
         let schemas = Stream::ALL.map(stream_schema);
-        let Some(schema) = schemas.iter().find(|s| s.type_name == type_name) else {
+        let legacy = crate::schema::cycle_timing_v1_schema();
+        let schema = if type_name == legacy.type_name {
+            Some(&legacy)
+        } else {
+            schemas.iter().find(|s| s.type_name == type_name)
+        };
+        let Some(schema) = schema else {
             return Err(
                 match schemas
                     .iter()
@@ -545,6 +555,9 @@ impl Parser<'_> {
             stream: schema.stream,
             topic,
             message_len: schema.message_len,
+            pad: stream_schema(schema.stream)
+                .message_len
+                .saturating_sub(schema.message_len),
         })
     }
 

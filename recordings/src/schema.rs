@@ -236,7 +236,43 @@ recorded_sample!(CycleTiming as "rsm_hil/msg/CycleTiming" {
     feedback_ns: u64,
     transport_out_ns: u64,
     flags: u64,
+    wire_in_ns: u64,
+    wire_out_ns: u64,
+    board_status: u64,
+    frames_lost: u64,
+    frames_duplicated: u64,
+    frames_reordered: u64,
+    frames_bad_crc: u64,
+    frames_malformed: u64,
+    frames_wrong_session: u64,
+    acts_late: u64,
+    acts_missing: u64,
 });
+
+/// The schema of the previous `CycleTiming` layout (`rsm_hil::CycleTiming.v1`: the first
+/// [`rsm_ipc::CYCLE_TIMING_V1_WORDS`] fields of version 2, all `uint64`), as recordings of
+/// earlier versions declare it. The reader accepts it and pads each message with zeros to
+/// the current layout, so old recordings read, replay and report.
+pub fn cycle_timing_v1_schema() -> StreamSchema {
+    let text = CycleTiming::schema_text();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap_or_default().replace(
+        <CycleTiming as SampleType>::TYPE_NAME,
+        rsm_ipc::CYCLE_TIMING_V1_TYPE_NAME,
+    );
+    let mut v1 = format!("{header}\n");
+    for line in lines.take(rsm_ipc::CYCLE_TIMING_V1_WORDS) {
+        v1.push_str(line);
+        v1.push('\n');
+    }
+    StreamSchema {
+        stream: Stream::CycleTiming,
+        type_name: rsm_ipc::CYCLE_TIMING_V1_TYPE_NAME,
+        schema_name: <CycleTiming as RecordedSample>::SCHEMA_NAME,
+        schema_text: v1,
+        message_len: CDR_LE_HEADER.len() + 8 * rsm_ipc::CYCLE_TIMING_V1_WORDS,
+    }
+}
 
 /// The MCAP topic of a stream, `/<stream name>`.
 pub fn topic(stream: Stream) -> String {

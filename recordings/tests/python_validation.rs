@@ -64,10 +64,11 @@ fn python_mcap_validates_a_recording() -> Result<(), Box<dyn Error>> {
         assert_eq!(info["last_seq"], N - 1, "{topic}");
         assert_eq!(info["bad_bodies"], 0, "{topic}");
         let type_name = info["type_name"].as_str().unwrap_or_default();
-        assert!(
-            type_name.starts_with("rsm_hil::") && type_name.ends_with(".v1"),
-            "{topic}"
-        );
+        let expected = rsm_ipc::Stream::ALL
+            .into_iter()
+            .find(|s| rsm_recordings::schema::topic(*s) == *topic)
+            .map(|s| rsm_recordings::schema::stream_schema(s).type_name);
+        assert_eq!(Some(type_name), expected, "{topic}");
     }
     assert_eq!(report["config_toml"], common::CONFIG);
     assert_eq!(report["metadata"]["rsm_hil"]["run_id"], common::RUN_ID);

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod config;
 pub mod fit_flux;
+pub mod io_endpoint;
 pub mod mtpa;
 pub mod plant;
 pub mod replay;
@@ -26,4 +27,16 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
             || cause.is::<rsm_hil::replay::RecordingInputError>()
     });
     if bad_input { 2 } else { 1 }
+}
+
+/// Runs `rsm-hil impair` ([`rsm_impair::run_cli`]); exit code 2 for bad settings
+/// (naming the flag or field), 1 for a socket failure.
+pub fn impair(args: rsm_impair::ImpairArgs) -> std::process::ExitCode {
+    match rsm_impair::run_cli(args) {
+        Ok(_) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("impair: error: {e}");
+            std::process::ExitCode::from(if e.field().is_some() { 2 } else { 1 })
+        }
+    }
 }

@@ -7,8 +7,9 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use rsm_config::{Config, ConfigError, RunMode};
-use rsm_hil::hil::launcher::{LaunchOptions, RunOutcome, launch, sibling_bin_dir};
-use rsm_hil::hil::recorder::PercentilesUs;
+use rsm_hil::hil::bridge::WireReport;
+use rsm_hil::hil::launcher::{LaunchOptions, PlantSide, RunOutcome, launch, sibling_bin_dir};
+use rsm_hil::hil::recorder::{PercentilesUs, RecorderSummary};
 use rsm_hil::simulation::{controller_name, cycle_count};
 
 use crate::commands::simulate::RunSelection;
@@ -20,6 +21,15 @@ pub enum ModeArg {
     Realtime,
     /// The plant waits for each actuation: deterministic, as fast as possible.
     Lockstep,
+}
+
+/// What stands on the plant side of the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PlantArg {
+    /// The plant emulator process on iceoryx2.
+    Emulator,
+    /// The UDP bridge to an I/O board (`--endpoint`), or to a local `io-endpoint`.
+    Bridge,
 }
 
 /// Arguments of `rsm-hil run`.
@@ -44,14 +54,27 @@ pub struct RunArgs {
     /// with `recording.enabled = false`).
     #[arg(long, value_name = "FILE")]
     pub record: Option<PathBuf>,
+    /// The plant side: the emulator, or the bridge to an I/O board over UDP (wire protocol
+    /// v1, docs/wire-protocol.md).
+    #[arg(long, value_enum, default_value = "emulator")]
+    pub plant: PlantArg,
+    /// The board's (or a remote `rsm-hil io-endpoint`'s) address HOST:PORT, with `--plant
+    /// bridge`; without it the launcher starts a local `io-endpoint` on loopback.
+    #[arg(long, value_name = "HOST:PORT", requires = "plant")]
+    pub endpoint: Option<String>,
     /// Print the summary as JSON: {"run_id", "mode", "controller", "scenario", "rate_hz",
     /// "cycles", "deadline_misses", "fallback_periods", "overruns", "safe_state",
     /// "turnaround_us": {"p50", "p99", "p999", "max"}, "transport_in_us", "ekf_us",
     /// "feedback_us", "transport_out_us" (each as turnaround_us),
     /// "turnaround_histogram_25us", "rms_current_error_a", "lost_samples",
-    /// "unanswered_measurements", "recording",
+    /// "unanswered_measurements", "wire_skipped_periods", "recording",
     /// "recording_bytes", "wall_s" (from the plant's start), "loop_s" (the plant's loop), "stop_ms",
-    /// "failure", "interrupted"}.
+    /// "failure", "interrupted", "plant" ("emulator" or "bridge"), "wire" (bridge runs, else
+    /// null: {"endpoint", "session_id", "meas_received", "frames_lost", "frames_duplicated",
+    /// "frames_reordered", "frames_bad_crc", "frames_malformed", "frames_wrong_session",
+    /// "acts_sent", "acts_not_sent", "acts_late", "acts_missing", "periods_held",
+    /// "periods_zeroed", "wire_in_us", "wire_out_us", "turnaround_us" (each as
+    /// turnaround_us), "wire_share_p50"})}.
     #[arg(long)]
     pub json: bool,
 }
@@ -153,6 +176,17 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         recording,
         bin_dir: sibling_bin_dir().context("cannot locate the rsm-hil executable")?,
         run_id: None,
+        plant_side: match args.plant {
+            PlantArg::Emulator => {
+                if args.endpoint.is_some() {
+                    bail!("--endpoint needs --plant bridge");
+                }
+                PlantSide::Emulator
+            }
+            PlantArg::Bridge => PlantSide::Bridge {
+                endpoint: args.endpoint.clone(),
+            },
+        },
     };
     if !args.json {
         eprintln!(
@@ -163,6 +197,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let outcome = launch(&options)?;
     let header = Header {
         mode,
+        plant: match args.plant {
+            PlantArg::Emulator => "emulator",
+            PlantArg::Bridge => "bridge",
+        },
         controller,
         scenario: &scenario.name,
         rate_hz: config.run.rate_hz,
@@ -193,6 +231,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
 
 struct Header<'a> {
     mode: &'static str,
+    plant: &'static str,
     controller: &'static str,
     scenario: &'a str,
     rate_hz: f64,
@@ -225,6 +264,7 @@ fn summary_json(h: &Header, o: &RunOutcome) -> serde_json::Value {
         "rms_current_error_a": s.rms_current_error_a,
         "lost_samples": s.lost_samples,
         "unanswered_measurements": s.unanswered_measurements,
+        "wire_skipped_periods": s.wire_skipped_periods,
         "recording": o.recording.as_ref().map(|p| p.display().to_string()),
         "recording_bytes": o.recording_bytes,
         "wall_s": o.wall_s,
@@ -232,6 +272,38 @@ fn summary_json(h: &Header, o: &RunOutcome) -> serde_json::Value {
         "stop_ms": o.stop_ms,
         "failure": o.failure.as_ref().map(|f| format!("{} (pid {}): {}", f.process, f.pid, f.status)),
         "interrupted": o.interrupted,
+        "plant": h.plant,
+        "wire": o.plant.and_then(|p| p.wire).map(|w| wire_json(&w, &s)),
+    })
+}
+
+/// The wire's counters and its share of the turnaround (bridge runs).
+fn wire_json(w: &WireReport, s: &RecorderSummary) -> serde_json::Value {
+    let share = if s.turnaround_us.p50 > 0.0 {
+        (w.wire_in_us.p50 + w.wire_out_us.p50) / s.turnaround_us.p50
+    } else {
+        0.0
+    };
+    serde_json::json!({
+        "endpoint": w.endpoint.map(|e| e.to_string()),
+        "session_id": w.session_id,
+        "meas_received": w.meas_received,
+        "frames_lost": w.frames_lost,
+        "frames_duplicated": w.frames_duplicated,
+        "frames_reordered": w.frames_reordered,
+        "frames_bad_crc": w.frames_bad_crc,
+        "frames_malformed": w.frames_malformed,
+        "frames_wrong_session": w.frames_wrong_session,
+        "acts_sent": w.acts_sent,
+        "acts_not_sent": w.acts_not_sent,
+        "acts_late": w.acts_late,
+        "acts_missing": w.acts_missing,
+        "periods_held": w.periods_held,
+        "periods_zeroed": w.periods_zeroed,
+        "wire_in_us": percentiles_json(&w.wire_in_us),
+        "wire_out_us": percentiles_json(&w.wire_out_us),
+        "turnaround_us": percentiles_json(&w.turnaround_us),
+        "wire_share_p50": share,
     })
 }
 
@@ -243,9 +315,10 @@ fn summary_table(h: &Header, o: &RunOutcome) -> String {
     // Writing to a String cannot fail.
     let _ = writeln!(
         t,
-        "run {}: {}, controller {}, scenario {}, {} Hz{}",
+        "run {}: {}{}, controller {}, scenario {}, {} Hz{}",
         o.run_id,
         h.mode,
+        if h.plant == "bridge" { ", bridge" } else { "" },
         h.controller,
         h.scenario,
         h.rate_hz,
@@ -292,6 +365,46 @@ fn summary_table(h: &Header, o: &RunOutcome) -> String {
             t,
             "{name:<16} {:>9.2} {:>9.2} {:>9.2} {:>9.2}",
             p.p50, p.p99, p.p999, p.max
+        );
+    }
+    if let Some(w) = o.plant.and_then(|p| p.wire) {
+        let _ = writeln!(
+            t,
+            "{:<16} {:>9.2} {:>9.2} {:>9.2} {:>9.2}",
+            "  wire in (est.)",
+            w.wire_in_us.p50,
+            w.wire_in_us.p99,
+            w.wire_in_us.p999,
+            w.wire_in_us.max
+        );
+        let _ = writeln!(
+            t,
+            "{:<16} {:>9.2} {:>9.2} {:>9.2} {:>9.2}",
+            "  wire out (est.)",
+            w.wire_out_us.p50,
+            w.wire_out_us.p99,
+            w.wire_out_us.p999,
+            w.wire_out_us.max
+        );
+        let _ = writeln!(
+            t,
+            "wire to {}: MEAS {} received, lost {}, duplicated {}, reordered {}, bad CRC {}, \
+             malformed {}, wrong session {}; ACT sent {}, not sent {}, late at the board {}, \
+             missing {}; periods held {}, zeroed {}",
+            w.endpoint.map_or_else(|| "-".to_owned(), |e| e.to_string()),
+            w.meas_received,
+            w.frames_lost,
+            w.frames_duplicated,
+            w.frames_reordered,
+            w.frames_bad_crc,
+            w.frames_malformed,
+            w.frames_wrong_session,
+            w.acts_sent,
+            w.acts_not_sent,
+            w.acts_late,
+            w.acts_missing,
+            w.periods_held,
+            w.periods_zeroed
         );
     }
     let _ = writeln!(

@@ -1,7 +1,9 @@
-//! The launcher of `rsm-hil run`: starts the recorder, the controller and the plant as
-//! separate OS processes (the sibling binaries of the running executable) on one run id
-//! and one resolved configuration file, waits until each is ready, supervises them, stops
-//! them and collects their reports.
+//! The launcher of `rsm-hil run`: starts the processes of a run ([`process_specs`]: the
+//! recorder, the controller and the plant, or in its place a bridge and, for a local chain,
+//! an `io-endpoint`) as separate OS processes (the sibling binaries of the running
+//! executable) on one run id and one resolved configuration file, waits until each is
+//! ready, supervises them, stops them and collects their reports. The list of processes is
+//! data; supervision only knows their kinds ([`ProcessKind`]).
 //!
 //! Stopping: when the plant finishes the scenario, the controller and then the recorder
 //! get SIGTERM (the recorder drains its buffers and finishes the file). When any process
@@ -42,6 +44,9 @@ pub const FAILURE_GRACE: Duration = Duration::from_millis(5);
 pub const RECORDER_GRACE: Duration = Duration::from_secs(10);
 /// How long the plant gets to reach its safe state on its own after the controller died.
 pub const SAFE_STATE_GRACE: Duration = Duration::from_millis(40);
+/// How long a local `io-endpoint` gets to reach its safe state on its own after the bridge
+/// failed (its watchdog: `max_consecutive_misses` periods, or the bridge's BYE).
+pub const ENDPOINT_SAFE_STATE_GRACE: Duration = Duration::from_millis(100);
 /// Exit code of the plant when it stopped in the safe state.
 pub const SAFE_STATE_EXIT_CODE: u8 = 3;
 
@@ -58,6 +63,64 @@ pub struct LaunchOptions {
     pub bin_dir: PathBuf,
     /// Run id (default: a fresh one).
     pub run_id: Option<RunId>,
+    /// What stands on the plant side of the set.
+    pub plant_side: PlantSide,
+}
+
+/// What stands on the plant side of a run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PlantSide {
+    /// The `plant` process: the emulator on iceoryx2, the run's clock.
+    Emulator,
+    /// The `bridge` process to an I/O board (or an `io-endpoint`) over UDP at `endpoint`
+    /// (`HOST:PORT`); with `None` the launcher starts a local `rsm-hil io-endpoint` on a free
+    /// loopback port first.
+    Bridge {
+        /// The board's address, or none for a local `io-endpoint`.
+        endpoint: Option<String>,
+    },
+}
+
+/// What a process of the set is to the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProcessKind {
+    /// The process whose end ends the run (the plant, or the bridge).
+    Clock,
+    /// A process that must live while the clock runs (the controller, a local endpoint):
+    /// its end before the clock's is a failure.
+    Peer,
+    /// The recorder: stopped last, given time to finish its file.
+    Sink,
+}
+
+/// An argument of a process, resolved when the process is started.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Arg {
+    /// A literal argument.
+    Text(String),
+    /// The pid of the process of that name started before this one.
+    PidOf(&'static str),
+}
+
+/// One process of the set: what to start, when it is ready, how to stop it.
+#[derive(Debug, Clone)]
+pub struct ProcessSpec {
+    /// Its name in messages (`plant`, `controller`, `recorder`, `bridge`, `io-endpoint`).
+    pub name: &'static str,
+    /// The executable.
+    pub program: PathBuf,
+    /// Its arguments.
+    pub args: Vec<Arg>,
+    /// What it is to the run.
+    pub kind: ProcessKind,
+    /// Between SIGTERM and SIGKILL in an orderly stop.
+    pub stop_grace: Duration,
+    /// Whether the launcher waits for its `ready` line before it starts the next process
+    /// (the clock's `ready` is not waited for: its loop starts once its peers connect).
+    pub await_ready: bool,
+    /// Whether a successful exit before the clock's is normal (a local `io-endpoint` ends
+    /// when the bridge says BYE, possibly before the bridge itself has exited).
+    pub may_end_first: bool,
 }
 
 /// A process that ended the run abnormally.
@@ -94,8 +157,10 @@ pub struct RunOutcome {
     pub stop_ms: Option<f64>,
     /// Wall-clock duration from the plant's start to its end, in s.
     pub wall_s: f64,
-    /// The pids of the processes (plant, controller, recorder).
-    pub pids: [u32; 3],
+    /// The processes by name and pid, in start order.
+    pub pids: Vec<(&'static str, u32)>,
+    /// The local `io-endpoint`'s report line (JSON), when one ran.
+    pub endpoint_report: Option<String>,
 }
 
 /// Failure to launch or supervise.
@@ -154,7 +219,10 @@ fn catch_stop_signals() {
 
 /// A supervised child.
 struct Proc {
-    role: Role,
+    name: &'static str,
+    kind: ProcessKind,
+    stop_grace: Duration,
+    may_end_first: bool,
     child: Child,
     lines: Receiver<String>,
     status: Option<ExitStatus>,
@@ -162,9 +230,9 @@ struct Proc {
 }
 
 impl Proc {
-    fn spawn(bin_dir: &Path, role: Role, args: &[String]) -> Result<Self, LaunchError> {
-        let path = bin_dir.join(role.name());
-        let mut child = Command::new(&path)
+    fn spawn(spec: &ProcessSpec, args: &[String]) -> Result<Self, LaunchError> {
+        let path = &spec.program;
+        let mut child = Command::new(path)
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -186,7 +254,10 @@ impl Proc {
             });
         }
         Ok(Self {
-            role,
+            name: spec.name,
+            kind: spec.kind,
+            stop_grace: spec.stop_grace,
+            may_end_first: spec.may_end_first,
             child,
             lines,
             status: None,
@@ -202,7 +273,7 @@ impl Proc {
     fn poll(&mut self) -> Result<Option<ExitStatus>, LaunchError> {
         if self.status.is_none() {
             self.status = self.child.try_wait().map_err(|source| LaunchError::Wait {
-                process: self.role.name(),
+                process: self.name,
                 source,
             })?;
         }
@@ -220,13 +291,13 @@ impl Proc {
             }
             if let Some(status) = self.poll()? {
                 return Err(LaunchError::NotReady {
-                    process: self.role.name(),
+                    process: self.name,
                     reason: describe(status),
                 });
             }
             if start.elapsed() > READY_TIMEOUT {
                 return Err(LaunchError::NotReady {
-                    process: self.role.name(),
+                    process: self.name,
                     reason: format!("no `{READY_LINE}` within {} s", READY_TIMEOUT.as_secs()),
                 });
             }
@@ -250,7 +321,7 @@ impl Proc {
             if start.elapsed() > grace {
                 self.signal(libc::SIGKILL);
                 self.status = Some(self.child.wait().map_err(|source| LaunchError::Wait {
-                    process: self.role.name(),
+                    process: self.name,
                     source,
                 })?);
                 break;
@@ -282,7 +353,7 @@ impl Proc {
     fn failure(&self, any_end: bool) -> Option<ProcessFailure> {
         let status = self.status?;
         (any_end || !status.success()).then(|| ProcessFailure {
-            process: self.role.name(),
+            process: self.name,
             pid: self.pid(),
             status: describe(status),
         })
@@ -320,53 +391,134 @@ pub fn launch(options: &LaunchOptions) -> Result<RunOutcome, LaunchError> {
     result
 }
 
-/// Starts recorder, controller and plant in this order, each after the previous one is
-/// ready.
-fn start_set(options: &LaunchOptions, common: &[String]) -> Result<ProcessSet, LaunchError> {
+/// The processes of a run, in start order: a local `io-endpoint` (bridge runs without an
+/// endpoint), the recorder, the controller, then the clock (`plant` or `bridge`). `common` are
+/// the arguments every process of the set takes (`--config`, `--run-id`).
+pub fn process_specs(options: &LaunchOptions, common: &[String]) -> Vec<ProcessSpec> {
+    let text = |v: &[String]| v.iter().cloned().map(Arg::Text).collect::<Vec<_>>();
+    let bin = |name: &str| options.bin_dir.join(name);
+    let mut specs = Vec::new();
+    let endpoint = match &options.plant_side {
+        PlantSide::Emulator => None,
+        PlantSide::Bridge { endpoint: Some(e) } => Some(e.clone()),
+        PlantSide::Bridge { endpoint: None } => {
+            let port = free_udp_port().unwrap_or(47_000);
+            let address = format!("127.0.0.1:{port}");
+            let mut args = vec!["io-endpoint".to_owned()];
+            args.extend_from_slice(common);
+            args.extend(["--listen".to_owned(), address.clone()]);
+            specs.push(ProcessSpec {
+                name: ENDPOINT_NAME,
+                program: bin("rsm-hil"),
+                args: text(&args),
+                kind: ProcessKind::Peer,
+                stop_grace: STOP_GRACE * 20,
+                await_ready: true,
+                may_end_first: true,
+            });
+            Some(address)
+        }
+    };
     let mut recorder_args = common.to_vec();
     match &options.recording {
         Some(path) => recorder_args.extend(["--output".to_owned(), path.display().to_string()]),
         None => recorder_args.push("--no-output".to_owned()),
     }
-    let mut recorder = Proc::spawn(&options.bin_dir, Role::Recorder, &recorder_args)?;
-    if let Err(e) = recorder.wait_ready() {
-        let _ = recorder.stop(STOP_GRACE);
-        return Err(e);
-    }
-    let mut controller = match Proc::spawn(&options.bin_dir, Role::Controller, common) {
-        Ok(c) => c,
-        Err(e) => {
-            let _ = recorder.stop(RECORDER_GRACE);
-            return Err(e);
+    specs.push(ProcessSpec {
+        name: Role::Recorder.name(),
+        program: bin(Role::Recorder.name()),
+        args: text(&recorder_args),
+        kind: ProcessKind::Sink,
+        stop_grace: RECORDER_GRACE,
+        await_ready: true,
+        may_end_first: false,
+    });
+    specs.push(ProcessSpec {
+        name: Role::Controller.name(),
+        program: bin(Role::Controller.name()),
+        args: text(common),
+        kind: ProcessKind::Peer,
+        stop_grace: STOP_GRACE * 20,
+        await_ready: true,
+        may_end_first: false,
+    });
+    let mut clock_args = text(common);
+    let clock_name = match endpoint {
+        None => Role::Plant.name(),
+        Some(address) => {
+            clock_args.extend(text(&["--endpoint".to_owned(), address]));
+            BRIDGE_NAME
         }
     };
-    if let Err(e) = controller.wait_ready() {
-        let _ = controller.stop(STOP_GRACE);
-        let _ = recorder.stop(RECORDER_GRACE);
-        return Err(e);
-    }
-    let mut plant_args = common.to_vec();
-    plant_args.extend([
-        "--controller-pid".to_owned(),
-        controller.pid().to_string(),
-        "--expect-subscribers".to_owned(),
-        "2".to_owned(),
+    clock_args.extend([
+        Arg::Text("--controller-pid".to_owned()),
+        Arg::PidOf(Role::Controller.name()),
+        Arg::Text("--expect-subscribers".to_owned()),
+        Arg::Text("2".to_owned()),
     ]);
     if let Some(cycles) = options.cycles {
-        plant_args.extend(["--cycles".to_owned(), cycles.to_string()]);
+        clock_args.extend(text(&["--cycles".to_owned(), cycles.to_string()]));
     }
-    match Proc::spawn(&options.bin_dir, Role::Plant, &plant_args) {
-        Ok(plant) => Ok(ProcessSet {
-            plant,
-            controller,
-            recorder,
-        }),
-        Err(e) => {
-            let _ = controller.stop(STOP_GRACE);
-            let _ = recorder.stop(RECORDER_GRACE);
-            Err(e)
+    specs.push(ProcessSpec {
+        name: clock_name,
+        program: bin(clock_name),
+        args: clock_args,
+        kind: ProcessKind::Clock,
+        stop_grace: STOP_GRACE,
+        await_ready: false,
+        may_end_first: false,
+    });
+    specs
+}
+
+/// Name of the bridge process and binary.
+pub const BRIDGE_NAME: &str = "bridge";
+/// Name of the local I/O endpoint process (`rsm-hil io-endpoint`).
+pub const ENDPOINT_NAME: &str = "io-endpoint";
+
+/// A UDP port on 127.0.0.1 that was free a moment ago (the OS's choice of an ephemeral
+/// port).
+fn free_udp_port() -> Option<u16> {
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").ok()?;
+    socket.local_addr().ok().map(|a| a.port())
+}
+
+/// Starts the processes of `specs` in order, each after the previous one is ready (where it
+/// says so); on a failure the started ones are stopped.
+fn start_set(specs: &[ProcessSpec]) -> Result<ProcessSet, LaunchError> {
+    let mut started: Vec<Proc> = Vec::with_capacity(specs.len());
+    for spec in specs {
+        let args: Vec<String> = spec
+            .args
+            .iter()
+            .map(|a| match a {
+                Arg::Text(t) => t.clone(),
+                Arg::PidOf(name) => started
+                    .iter()
+                    .find(|p| p.name == *name)
+                    .map_or_else(String::new, |p| p.pid().to_string()),
+            })
+            .collect();
+        let result = Proc::spawn(spec, &args).and_then(|mut p| {
+            if spec.await_ready
+                && let Err(e) = p.wait_ready()
+            {
+                let _ = p.stop(STOP_GRACE);
+                return Err(e);
+            }
+            Ok(p)
+        });
+        match result {
+            Ok(p) => started.push(p),
+            Err(e) => {
+                for p in started.iter_mut().rev() {
+                    let _ = p.stop(p.stop_grace);
+                }
+                return Err(e);
+            }
         }
     }
+    Ok(ProcessSet { procs: started })
 }
 
 fn launch_with(
@@ -380,13 +532,15 @@ fn launch_with(
         "--run-id".to_owned(),
         run_id.to_string(),
     ];
-    let mut set = start_set(options, &common)?;
+    let specs = process_specs(options, &common);
+    let mut set = start_set(&specs)?;
     let start = Instant::now();
-    let pids = [set.plant.pid(), set.controller.pid(), set.recorder.pid()];
+    let pids = set.procs.iter().map(|p| (p.name, p.pid())).collect();
     let (failure, interrupted, stop_ms) = set.supervise()?;
     let wall_s = start.elapsed().as_secs_f64();
-    let other_failures = [&set.plant, &set.controller, &set.recorder]
-        .into_iter()
+    let other_failures = set
+        .procs
+        .iter()
         .filter_map(|p| p.failure(false))
         .filter(|f| {
             failure
@@ -394,14 +548,22 @@ fn launch_with(
                 .is_none_or(|first| first.process != f.process)
         })
         .collect();
-    let plant_report = set
-        .plant
-        .report_line()
-        .and_then(|l| serde_json::from_str::<PlantReport>(&l).ok());
-    let summary = set
-        .recorder
-        .report_line()
-        .and_then(|l| serde_json::from_str::<RecorderSummary>(&l).ok());
+    let mut plant_report = None;
+    let mut summary = None;
+    let mut endpoint_report = None;
+    for p in &mut set.procs {
+        let line = p.report_line();
+        match p.kind {
+            ProcessKind::Clock => {
+                plant_report = line.and_then(|l| serde_json::from_str::<PlantReport>(&l).ok());
+            }
+            ProcessKind::Sink => {
+                summary = line.and_then(|l| serde_json::from_str::<RecorderSummary>(&l).ok());
+            }
+            ProcessKind::Peer if p.name == ENDPOINT_NAME => endpoint_report = line,
+            ProcessKind::Peer => {}
+        }
+    }
     let recording_bytes = options
         .recording
         .as_ref()
@@ -419,59 +581,87 @@ fn launch_with(
         stop_ms,
         wall_s,
         pids,
+        endpoint_report,
     })
 }
 
-/// The three processes of a run.
+/// The processes of a run, in start order.
 struct ProcessSet {
-    plant: Proc,
-    controller: Proc,
-    recorder: Proc,
+    procs: Vec<Proc>,
 }
 
 impl ProcessSet {
+    fn clock(&self) -> Option<&Proc> {
+        self.procs.iter().find(|p| p.kind == ProcessKind::Clock)
+    }
+
+    /// Stops the processes of `kinds`, in that order of kinds, each with `grace` (or its own
+    /// stop grace with `None`).
+    fn stop_kinds(
+        &mut self,
+        kinds: &[ProcessKind],
+        grace: Option<Duration>,
+    ) -> Result<(), LaunchError> {
+        for kind in kinds {
+            for p in self.procs.iter_mut().rev().filter(|p| p.kind == *kind) {
+                let g = grace.unwrap_or(p.stop_grace);
+                p.stop(g)?;
+            }
+        }
+        Ok(())
+    }
+
     /// Supervises the set until all have exited. Returns the first abnormal end, whether a
     /// stop signal ended the run, and the stop time after a failure in ms.
     fn supervise(&mut self) -> Result<(Option<ProcessFailure>, bool, Option<f64>), LaunchError> {
+        use ProcessKind::{Clock, Peer, Sink};
         loop {
             if STOP_REQUESTED.load(Ordering::SeqCst) {
-                self.plant.stop(STOP_GRACE)?;
-                self.controller.stop(STOP_GRACE)?;
-                self.recorder.stop(RECORDER_GRACE)?;
+                self.stop_kinds(&[Clock, Peer], Some(STOP_GRACE))?;
+                self.stop_kinds(&[Sink], None)?;
                 return Ok((None, true, None));
             }
-            self.plant.poll()?;
-            self.controller.poll()?;
-            self.recorder.poll()?;
-            let plant_running = self.plant.status.is_none();
-            // Abnormal: the plant failing, or the controller or the recorder ending while
-            // the plant runs. A process killed by a signal is named first.
-            let failures = [
-                self.controller.failure(plant_running),
-                self.recorder.failure(plant_running),
-                self.plant.failure(false),
-            ];
+            for p in &mut self.procs {
+                p.poll()?;
+            }
+            let clock_running = self.clock().is_some_and(|p| p.status.is_none());
+            // Abnormal: the clock failing, or another process ending while the clock runs.
+            // A process killed by a signal is named first.
+            let failures: Vec<ProcessFailure> = self
+                .procs
+                .iter()
+                .filter_map(|p| match p.kind {
+                    Clock => p.failure(false),
+                    Peer | Sink => p.failure(clock_running && !p.may_end_first),
+                })
+                .collect();
             let first = failures
                 .iter()
-                .flatten()
                 .find(|f| f.status.starts_with("killed"))
-                .or_else(|| failures.iter().flatten().next())
+                .or_else(|| failures.first())
                 .cloned();
             if let Some(failure) = first {
                 let detected = Instant::now();
-                if failure.process == Role::Controller.name() {
-                    self.plant.await_exit(SAFE_STATE_GRACE)?;
+                if failure.process == Role::Controller.name()
+                    && let Some(clock) = self.procs.iter_mut().find(|p| p.kind == Clock)
+                {
+                    clock.await_exit(SAFE_STATE_GRACE)?;
                 }
-                self.plant.stop(FAILURE_GRACE)?;
-                self.controller.stop(FAILURE_GRACE)?;
+                // A local board stand-in owns its safe state, as a board would: it gets
+                // the time to reach it once the bridge is gone.
+                if failure.process != ENDPOINT_NAME {
+                    for p in self.procs.iter_mut().filter(|p| p.name == ENDPOINT_NAME) {
+                        p.await_exit(ENDPOINT_SAFE_STATE_GRACE)?;
+                    }
+                }
+                self.stop_kinds(&[Clock, Peer], Some(FAILURE_GRACE))?;
                 let stop_ms = detected.elapsed().as_secs_f64() * 1e3;
-                self.recorder.stop(RECORDER_GRACE)?;
+                self.stop_kinds(&[Sink], None)?;
                 return Ok((Some(failure), false, Some(stop_ms)));
             }
-            if !plant_running {
-                // The plant finished the run.
-                self.controller.stop(STOP_GRACE * 20)?;
-                self.recorder.stop(RECORDER_GRACE)?;
+            if !clock_running {
+                // The clock finished the run.
+                self.stop_kinds(&[Peer, Sink], None)?;
                 return Ok((None, false, None));
             }
             std::thread::sleep(Duration::from_millis(1));

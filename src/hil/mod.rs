@@ -29,7 +29,9 @@
 //! (the deadline monitor's per-cycle decision), [`plant`], [`controller`], [`recorder`],
 //! [`liveness`] (watching a peer process), [`launcher`].
 
+pub mod bridge;
 pub mod controller;
+pub mod endpoint;
 pub mod launcher;
 pub mod liveness;
 pub mod monitor;

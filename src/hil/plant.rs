@@ -84,6 +84,9 @@ pub struct PlantReport {
     pub interrupted: bool,
     /// Wall-clock time from the first sample to the end of the loop in s.
     pub loop_s: f64,
+    /// The wire's counters and times (a `bridge` only).
+    #[serde(default)]
+    pub wire: Option<crate::hil::bridge::WireReport>,
 }
 
 /// Failure of the plant process.
@@ -101,6 +104,9 @@ pub enum PlantProcessError {
     /// The controller's pid cannot be watched.
     #[error("--controller-pid: {0}")]
     Watch(#[from] WatchError),
+    /// The link to the controller side failed (a socket, a frame).
+    #[error("{0}")]
+    Link(String),
     /// The rate gives a zero period.
     #[error("run.rate_hz gives a period of 0 ns")]
     ZeroPeriod,
@@ -140,62 +146,220 @@ pub enum PlantProcessError {
     },
 }
 
-/// The plant's publishers.
-struct Outputs {
+/// The plant side's link to the rest of the set: where its samples go and where the
+/// actuations come from. The `plant` process links over iceoryx2 ([`IpcLink`]); the
+/// `io-endpoint` links over UDP to a `bridge` (`crate::hil::endpoint`). Both run the one
+/// plant-side cycle of [`run_plant_loop`], so a lockstep run over either is bit-identical to
+/// `simulate`.
+pub trait PlantLink {
+    /// Waits until the peers are connected (the controller, and the subscribers the link
+    /// expects).
+    fn connect(&mut self) -> Result<(), PlantProcessError>;
+    /// Publishes sample k: the scenario's setpoint, the plant's true state and the
+    /// measurement, in this order, and wakes the controller side.
+    fn publish_sample(
+        &mut self,
+        setpoint: &Setpoint,
+        truth: &PlantTruth,
+        measurement: &Measurement,
+    ) -> Result<(), PlantProcessError>;
+    /// Publishes the deadline monitor's record of a closed cycle.
+    fn publish_timing(&mut self, timing: &CycleTiming) -> Result<(), PlantProcessError>;
+    /// Publishes a true state of the safe state (no measurement goes with it).
+    fn publish_truth(&mut self, truth: &PlantTruth) -> Result<(), PlantProcessError>;
+    /// Waits for actuation `seq` until `deadline_ns` (CLOCK_MONOTONIC); older actuations
+    /// (late answers) are dropped. `None`: none arrived in time, or a stop signal came.
+    fn wait_actuation(
+        &mut self,
+        seq: u64,
+        deadline_ns: u64,
+    ) -> Result<Option<Received>, PlantProcessError>;
+    /// Whether SIGINT or SIGTERM asked the process to stop.
+    fn termination_requested(&self) -> bool;
+    /// Whether the controller side is known to be gone (its process exited, or the link
+    /// said goodbye).
+    fn peer_gone(&self) -> bool;
+    /// Called once when the plant enters the safe state (the link may tell its peer).
+    fn on_safe_state(&mut self, _cause: SafeStateCause) {}
+}
+
+/// The `plant` process's link: iceoryx2 publishers, the actuation waiter and the
+/// controller's pid.
+pub struct IpcLink {
+    node: IpcNode,
     setpoints: Publisher<Setpoint>,
     measurements: Publisher<Measurement>,
     truths: Publisher<PlantTruth>,
     timings: Publisher<CycleTiming>,
     notifier: rsm_ipc::Notifier,
+    actuations: Waiter<Actuation>,
+    watch: Option<ProcessWatch>,
+    expect_subscribers: usize,
+    with_truth: bool,
 }
 
-/// Runs the plant process of `setup`; `on_ready` is called once the ports exist.
+impl IpcLink {
+    /// The ports of the plant role on the services of `setup`'s run id. Realtime: the plant
+    /// waits for actuations by spinning, or by the event of the event strategy. Lockstep: by
+    /// the event, whatever the strategy: blocking frees the CPU for the other process
+    /// (measured on 2 loaded vCPUs, paper-157: event 8.5x real time, spin 0.7-2.5x, spin for
+    /// 20 us then event 4x).
+    pub fn new(setup: &ProcessSetup, options: &PlantOptions) -> Result<Self, PlantProcessError> {
+        Self::for_node(setup, options, Role::Plant.name(), true)
+    }
+
+    /// The same ports for a node named `node_name` (the `bridge`); without `with_truth` no
+    /// true state is published and the start-up handshake does not wait for its subscriber
+    /// (a board has no truth).
+    pub fn for_node(
+        setup: &ProcessSetup,
+        options: &PlantOptions,
+        node_name: &str,
+        with_truth: bool,
+    ) -> Result<Self, PlantProcessError> {
+        let node = IpcNode::new(node_name, ServiceNames::new(setup.run_id.clone()))
+            .map_err(IpcError::from)?;
+        let strategy = match (setup.config.run.mode, setup.wait_strategy()) {
+            (RunMode::Lockstep, _) | (RunMode::Realtime, WaitStrategy::Event) => {
+                WaitStrategy::Event
+            }
+            (RunMode::Realtime, WaitStrategy::Spin | WaitStrategy::SleepThenSpin { .. }) => {
+                WaitStrategy::Spin
+            }
+        };
+        Ok(Self {
+            setpoints: node.publisher().map_err(IpcError::from)?,
+            measurements: node.publisher().map_err(IpcError::from)?,
+            truths: node.publisher().map_err(IpcError::from)?,
+            timings: node.publisher().map_err(IpcError::from)?,
+            notifier: node
+                .notifier(EventDirection::PlantToController)
+                .map_err(IpcError::from)?,
+            actuations: Waiter::<Actuation>::new(&node, strategy).map_err(IpcError::from)?,
+            watch: options.controller_pid.map(ProcessWatch::new).transpose()?,
+            expect_subscribers: options.expect_subscribers,
+            with_truth,
+            node,
+        })
+    }
+}
+
+impl IpcLink {
+    /// Whether the true state is published (a bridge learns it from the board's HELLO_ACK,
+    /// after the start-up handshake).
+    pub fn set_with_truth(&mut self, with_truth: bool) {
+        self.with_truth = with_truth;
+    }
+}
+
+impl PlantLink for IpcLink {
+    /// Waits until the controller publishes actuations, `expect_subscribers` processes
+    /// subscribe to the measurements and, with a recorder (`expect_subscribers >= 2`), the
+    /// telemetry streams have a subscriber.
+    fn connect(&mut self) -> Result<(), PlantProcessError> {
+        let expected = self.expect_subscribers;
+        let start = std::time::Instant::now();
+        loop {
+            let publishers = self.actuations.subscriber().publisher_count();
+            let subscribers = self.measurements.subscriber_count();
+            let telemetry = expected < 2
+                || ((!self.with_truth || self.truths.subscriber_count() >= 1)
+                    && self.timings.subscriber_count() >= 1);
+            if publishers >= 1 && subscribers >= expected && telemetry {
+                return Ok(());
+            }
+            if start.elapsed() > CONNECT_TIMEOUT || self.node.termination_requested() {
+                return Err(PlantProcessError::ConnectTimeout {
+                    timeout_s: CONNECT_TIMEOUT.as_secs(),
+                    publishers,
+                    subscribers,
+                    expected,
+                });
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    fn publish_sample(
+        &mut self,
+        setpoint: &Setpoint,
+        truth: &PlantTruth,
+        measurement: &Measurement,
+    ) -> Result<(), PlantProcessError> {
+        self.setpoints.publish(setpoint).map_err(IpcError::from)?;
+        if self.with_truth {
+            self.truths.publish(truth).map_err(IpcError::from)?;
+        }
+        self.measurements
+            .publish(measurement)
+            .map_err(IpcError::from)?;
+        if self.notifier.listener_count() > 0 {
+            self.notifier.notify().map_err(IpcError::from)?;
+        }
+        Ok(())
+    }
+
+    fn publish_timing(&mut self, timing: &CycleTiming) -> Result<(), PlantProcessError> {
+        self.timings.publish(timing).map_err(IpcError::from)?;
+        Ok(())
+    }
+
+    fn publish_truth(&mut self, truth: &PlantTruth) -> Result<(), PlantProcessError> {
+        self.truths.publish(truth).map_err(IpcError::from)?;
+        Ok(())
+    }
+
+    fn wait_actuation(
+        &mut self,
+        seq: u64,
+        deadline_ns: u64,
+    ) -> Result<Option<Received>, PlantProcessError> {
+        Ok(wait_until(&self.node, &self.actuations, seq, deadline_ns)?)
+    }
+
+    fn termination_requested(&self) -> bool {
+        self.node.termination_requested()
+    }
+
+    fn peer_gone(&self) -> bool {
+        self.watch.as_ref().is_some_and(ProcessWatch::has_exited)
+    }
+}
+
+/// Runs the plant process of `setup` over iceoryx2; `on_ready` is called once the ports
+/// exist.
 pub fn run_plant(
     setup: &ProcessSetup,
     options: &PlantOptions,
     on_ready: impl FnOnce(),
 ) -> Result<PlantReport, PlantProcessError> {
-    let run = &setup.config.run;
     let mut plant = Plant::new(
         &setup.config,
         &setup.machine,
         setup.scenario.speed_ref_rad_s,
     )?;
+    let mut link = IpcLink::new(setup, options)?;
+    let warnings = setup.apply_realtime(Role::Plant)?;
+    report_warnings(Role::Plant, &warnings);
+    on_ready();
+    link.connect()?;
+    run_plant_loop(setup, &mut plant, &mut link, options.cycles)
+}
+
+/// The plant-side cycle (see the module documentation) of `plant` over `link`, for
+/// `cycles` cycles (default: the scenario's duration), after the link is connected.
+pub fn run_plant_loop(
+    setup: &ProcessSetup,
+    plant: &mut Plant,
+    link: &mut impl PlantLink,
+    cycles: Option<u64>,
+) -> Result<PlantReport, PlantProcessError> {
+    let run = &setup.config.run;
     let period_ns = setup.period_ns();
     if period_ns == 0 {
         return Err(PlantProcessError::ZeroPeriod);
     }
-    let cycles = options
-        .cycles
-        .unwrap_or(cycle_count(&setup.scenario, plant.period_s()) as u64);
-    let node = IpcNode::new(Role::Plant.name(), ServiceNames::new(setup.run_id.clone()))
-        .map_err(IpcError::from)?;
-    let out = Outputs {
-        setpoints: node.publisher().map_err(IpcError::from)?,
-        measurements: node.publisher().map_err(IpcError::from)?,
-        truths: node.publisher().map_err(IpcError::from)?,
-        timings: node.publisher().map_err(IpcError::from)?,
-        notifier: node
-            .notifier(EventDirection::PlantToController)
-            .map_err(IpcError::from)?,
-    };
-    // Realtime: the plant waits for actuations by spinning, or by the event of the event
-    // strategy. Lockstep: by the event, whatever the strategy: blocking frees the CPU for
-    // the other process (measured on 2 loaded vCPUs, paper-157: event 8.5x real time,
-    // spin 0.7-2.5x, spin for 20 us then event 4x).
-    let strategy = match (run.mode, setup.wait_strategy()) {
-        (RunMode::Lockstep, _) | (RunMode::Realtime, WaitStrategy::Event) => WaitStrategy::Event,
-        (RunMode::Realtime, WaitStrategy::Spin | WaitStrategy::SleepThenSpin { .. }) => {
-            WaitStrategy::Spin
-        }
-    };
-    let actuations = Waiter::<Actuation>::new(&node, strategy).map_err(IpcError::from)?;
-    let watch = options.controller_pid.map(ProcessWatch::new).transpose()?;
-    let warnings = setup.apply_realtime(Role::Plant)?;
-    report_warnings(Role::Plant, &warnings);
-    on_ready();
-    wait_connected(&node, &actuations, &out, options.expect_subscribers)?;
-
+    let cycles = cycles.unwrap_or(cycle_count(&setup.scenario, plant.period_s()) as u64);
     // Lockstep has no deadlines: nothing is over budget there.
     let budget_ns = match run.mode {
         RunMode::Realtime => (run.deadline_budget_s * 1e9).round() as u64,
@@ -227,10 +391,10 @@ pub fn run_plant(
             match clock {
                 Some(_) => {
                     if received.is_none() {
-                        gone = watch.as_ref().is_some_and(ProcessWatch::has_exited);
+                        gone = link.peer_gone();
                     }
                 }
-                None => match wait_lockstep(&node, &actuations, seq, watch.as_ref())? {
+                None => match wait_lockstep(link, seq)? {
                     LockstepWait::Received(r) => received = Some(r),
                     LockstepWait::Gone => gone = true,
                     LockstepWait::Interrupted => {
@@ -240,19 +404,21 @@ pub fn run_plant(
                 },
             }
             let (timing, apply) = monitor.close_cycle(seq, t_sample_ns, received.take(), gone);
-            out.timings.publish(&timing).map_err(IpcError::from)?;
+            link.publish_timing(&timing)?;
             match apply {
                 Apply::Fresh(a) => applied = a,
                 Apply::Hold => {}
                 Apply::Zero => applied = zero_actuation(),
                 Apply::SafeState => {
+                    let cause = monitor
+                        .safe_state()
+                        .unwrap_or(SafeStateCause::ControllerGone);
+                    link.on_safe_state(cause);
                     let (periods, after) =
-                        enter_safe_state(&mut plant, &out, truth, &setup.scenario, clock.as_mut())?;
+                        enter_safe_state(plant, link, truth, &setup.scenario, clock.as_mut())?;
                     return Err(PlantProcessError::SafeState {
                         seq,
-                        cause: monitor
-                            .safe_state()
-                            .unwrap_or(SafeStateCause::ControllerGone),
+                        cause,
                         periods,
                         torque_load_nm: after.torque_load_nm,
                     });
@@ -262,7 +428,7 @@ pub fn run_plant(
         if k == cycles {
             break;
         }
-        if node.termination_requested() {
+        if link.termination_requested() {
             report.interrupted = true;
             break;
         }
@@ -271,20 +437,13 @@ pub fn run_plant(
         if clock.is_some() {
             measurement.t_sample_ns = t_sample_ns;
         }
-        out.setpoints.publish(&setpoint).map_err(IpcError::from)?;
-        out.truths.publish(&truth).map_err(IpcError::from)?;
-        out.measurements
-            .publish(&measurement)
-            .map_err(IpcError::from)?;
-        if out.notifier.listener_count() > 0 {
-            out.notifier.notify().map_err(IpcError::from)?;
-        }
+        link.publish_sample(&setpoint, &truth, &measurement)?;
         report.cycles = k + 1;
         if let Some(clock) = &clock {
             let window_end = clock
                 .next_deadline_ns()
                 .saturating_sub(step_reserve_ns(step_peak_ns));
-            received = wait_until(&node, &actuations, k, window_end)?;
+            received = link.wait_actuation(k, window_end)?;
         }
         let step_start_ns = monotonic_now_ns();
         (measurement, truth) = plant.step(&applied, setpoint.speed_ref_rad_s);
@@ -295,7 +454,7 @@ pub fn run_plant(
         if let Some(clock) = &clock
             && received.is_none()
         {
-            received = wait_until(&node, &actuations, k, clock.next_deadline_ns())?;
+            received = link.wait_actuation(k, clock.next_deadline_ns())?;
         }
     }
     report.deadline_misses = monitor.deadline_misses();
@@ -317,36 +476,6 @@ fn step_reserve_ns(step_peak_ns: u64) -> u64 {
 /// host stall during one step is forgotten within a few hundred periods).
 fn decayed_peak_ns(peak_ns: u64, step_ns: u64) -> u64 {
     step_ns.max(peak_ns - peak_ns / 64)
-}
-
-/// Waits until the controller publishes actuations, `expected` processes subscribe to the
-/// measurements and, with a recorder (`expected >= 2`), the telemetry streams have a
-/// subscriber.
-fn wait_connected(
-    node: &IpcNode,
-    actuations: &Waiter<Actuation>,
-    out: &Outputs,
-    expected: usize,
-) -> Result<(), PlantProcessError> {
-    let start = std::time::Instant::now();
-    loop {
-        let publishers = actuations.subscriber().publisher_count();
-        let subscribers = out.measurements.subscriber_count();
-        let telemetry = expected < 2
-            || (out.truths.subscriber_count() >= 1 && out.timings.subscriber_count() >= 1);
-        if publishers >= 1 && subscribers >= expected && telemetry {
-            return Ok(());
-        }
-        if start.elapsed() > CONNECT_TIMEOUT || node.termination_requested() {
-            return Err(PlantProcessError::ConnectTimeout {
-                timeout_s: CONNECT_TIMEOUT.as_secs(),
-                publishers,
-                subscribers,
-                expected,
-            });
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
 }
 
 /// Waits for actuation `seq` until `deadline_ns`; older actuations (late answers) are
@@ -385,26 +514,19 @@ enum LockstepWait {
 
 /// Waits for actuation `seq` as long as the controller lives and answers within
 /// [`LOCKSTEP_ANSWER_TIMEOUT`].
-fn wait_lockstep(
-    node: &IpcNode,
-    actuations: &Waiter<Actuation>,
-    seq: u64,
-    watch: Option<&ProcessWatch>,
-) -> Result<LockstepWait, IpcError> {
+fn wait_lockstep(link: &mut impl PlantLink, seq: u64) -> Result<LockstepWait, PlantProcessError> {
     let start_ns = monotonic_now_ns();
     let timeout_ns = LOCKSTEP_ANSWER_TIMEOUT.as_nanos() as u64;
     loop {
         let slice_end = monotonic_now_ns().saturating_add(LOCKSTEP_SLICE_NS);
-        if let Some(r) = wait_until(node, actuations, seq, slice_end)? {
+        if let Some(r) = link.wait_actuation(seq, slice_end)? {
             return Ok(LockstepWait::Received(r));
         }
         // A dead controller first: a stop signal may follow its death.
-        if watch.is_some_and(ProcessWatch::has_exited)
-            || monotonic_now_ns().saturating_sub(start_ns) > timeout_ns
-        {
+        if link.peer_gone() || monotonic_now_ns().saturating_sub(start_ns) > timeout_ns {
             return Ok(LockstepWait::Gone);
         }
-        if node.termination_requested() {
+        if link.termination_requested() {
             return Ok(LockstepWait::Interrupted);
         }
     }
@@ -416,18 +538,18 @@ fn wait_lockstep(
 /// the recording shows the torque falling. Returns the periods run and the last truth.
 fn enter_safe_state(
     plant: &mut Plant,
-    out: &Outputs,
+    link: &mut impl PlantLink,
     truth: PlantTruth,
     scenario: &rsm_config::Scenario,
     mut clock: Option<&mut PeriodicClock>,
-) -> Result<(u64, PlantTruth), IpcError> {
+) -> Result<(u64, PlantTruth), PlantProcessError> {
     plant.set_load_machine_enabled(false);
-    out.truths.publish(&truth)?;
+    link.publish_truth(&truth)?;
     let periods = ((SAFE_STATE_DURATION_S / plant.period_s()).ceil() as u64).max(1);
     let mut after = truth;
     for _ in 0..periods {
         (_, after) = plant.step(&zero_actuation(), scenario.speed_ref_rad_s);
-        out.truths.publish(&after)?;
+        link.publish_truth(&after)?;
         if let Some(clock) = clock.as_deref_mut() {
             clock.wait();
         }

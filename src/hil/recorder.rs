@@ -98,6 +98,18 @@ pub struct RecorderSummary {
     /// Sequence numbers missing in the actuations: measurements the controller skipped
     /// because a newer one had arrived.
     pub unanswered_measurements: u64,
+    /// Periods whose MEAS frame the wire lost or delivered too late (a bridge run: the
+    /// last `CycleTiming`'s `frames_lost + frames_reordered`). They are missing from every
+    /// stream the plant side publishes and from the actuations, and are not counted in
+    /// `lost_samples` or `unanswered_measurements`.
+    #[serde(default)]
+    pub wire_skipped_periods: u64,
+    /// Wire board -> bridge (estimated; zero without a bridge).
+    #[serde(default)]
+    pub wire_in_us: PercentilesUs,
+    /// Wire bridge -> board (estimated; zero without a bridge).
+    #[serde(default)]
+    pub wire_out_us: PercentilesUs,
 }
 
 /// Failure of the recorder process.
@@ -139,6 +151,11 @@ pub struct RunStats {
     ekf: LatencyHistogram,
     feedback: LatencyHistogram,
     transport_out: LatencyHistogram,
+    wire_in: LatencyHistogram,
+    wire_out: LatencyHistogram,
+    /// Sequence gaps per stream.
+    gaps: HashMap<Stream, u64>,
+    last_timing: Option<CycleTiming>,
     i_ref_by_seq: HashMap<u64, [f64; 2]>,
     i_true_by_seq: HashMap<u64, [f64; 2]>,
     error_sq_sum: f64,
@@ -165,6 +182,10 @@ impl RunStats {
             ekf: LatencyHistogram::new(),
             feedback: LatencyHistogram::new(),
             transport_out: LatencyHistogram::new(),
+            wire_in: LatencyHistogram::new(),
+            wire_out: LatencyHistogram::new(),
+            gaps: HashMap::new(),
+            last_timing: None,
             i_ref_by_seq: HashMap::new(),
             i_true_by_seq: HashMap::new(),
             error_sq_sum: 0.0,
@@ -182,11 +203,7 @@ impl RunStats {
         if let Some(last) = self.last_seq.insert(name, seq)
             && seq > last + 1
         {
-            match T::STREAM {
-                Stream::Actuation => self.summary.unanswered_measurements += seq - last - 1,
-                Stream::ControllerState => {}
-                _ => self.summary.lost_samples += seq - last - 1,
-            }
+            *self.gaps.entry(T::STREAM).or_insert(0) += seq - last - 1;
         }
     }
 
@@ -204,6 +221,11 @@ impl RunStats {
         if t.flags & cycle_flags::SAFE_STATE != 0 && !s.safe_state {
             s.safe_state = true;
             s.safe_state_seq = Some(t.seq);
+        }
+        self.last_timing = Some(*t);
+        if t.wire_in_ns != 0 || t.wire_out_ns != 0 {
+            self.wire_in.record(t.wire_in_ns);
+            self.wire_out.record(t.wire_out_ns);
         }
         if t.t_act_rx_ns != 0 {
             self.turnaround.record(t.turnaround_ns);
@@ -266,6 +288,23 @@ impl RunStats {
         s.ekf_us = self.ekf.summary().into();
         s.feedback_us = self.feedback.summary().into();
         s.transport_out_us = self.transport_out.summary().into();
+        s.wire_in_us = self.wire_in.summary().into();
+        s.wire_out_us = self.wire_out.summary().into();
+        // Periods the wire skipped are missing from every plant-side stream and from the
+        // actuations; what is missing beyond them the recorder lost (or, in the
+        // actuations, the controller never answered).
+        let skipped = self
+            .last_timing
+            .map_or(0, |t| t.frames_lost + t.frames_reordered);
+        s.wire_skipped_periods = skipped;
+        for (stream, gaps) in &self.gaps {
+            let beyond_wire = gaps.saturating_sub(skipped);
+            match stream {
+                Stream::Actuation => s.unanswered_measurements += beyond_wire,
+                Stream::ControllerState => {}
+                _ => s.lost_samples += beyond_wire,
+            }
+        }
         s.rms_current_error_a = if self.error_count == 0 {
             0.0
         } else {

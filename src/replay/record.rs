@@ -49,6 +49,7 @@ pub fn in_process_timing(record: &CycleRecord) -> CycleTiming {
         feedback_ns: record.actuation.feedback_ns,
         transport_out_ns: 0,
         flags: 0,
+        ..CycleTiming::default()
     }
 }
 
