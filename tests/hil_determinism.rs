@@ -1,28 +1,35 @@
-//! Issue 5 point 8: two lockstep HIL runs (three processes over iceoryx2) of the same
-//! configuration give bit-identical Actuation and PlantTruth streams (timestamps and stage
-//! durations aside), equal to what `rsm_hil::simulation` computes in one process for the
-//! configuration stored in the recording.
+//! Issue 5 point 8 (and the README's "bit-identical to `simulate`"): two lockstep HIL runs
+//! (three processes over iceoryx2) of the whole default scenario (paper-157 from
+//! standstill, NMPC: 9000 cycles, 2.25 s simulated) give bit-identical streams (timestamps
+//! and stage durations aside: `value_bits`), equal cycle by cycle to what
+//! `rsm_hil::simulation` computes in one process for the configuration and scenario stored
+//! in the recording, with no deadline miss and the summary's RMS current error equal to
+//! the one of `simulate`.
 
 mod hil_support;
 
-use rsm_config::{Config, Scenario};
-use rsm_hil::simulation::Simulation;
-use rsm_ipc::{Actuation, PlantTruth};
+use rsm_config::Config;
+use rsm_hil::simulation::{CycleRecord, MetricsSettings, Simulation, SimulationRun};
+use rsm_ipc::{Actuation, ControllerState, Measurement, PlantTruth, Setpoint};
 use rsm_machine::fem::MachineData;
-use rsm_recordings::read_recording;
+use rsm_recordings::{RecordedSample, Recording, read_recording};
 
-/// Per cycle the actuation's and the truth's deterministic words, and the summary.
-type Streams = (Vec<[u64; 8]>, Vec<[u64; 13]>, String);
+/// Cycles of paper-157: nine segments of 0.25 s at 4 kHz.
+const CYCLES: usize = 9000;
 
-fn lockstep_run(dir: &std::path::Path, scenario: &std::path::Path, name: &str) -> Streams {
+/// One lockstep run: its recording and its JSON summary.
+struct Run {
+    recording: Recording,
+    summary: serde_json::Value,
+}
+
+fn lockstep_run(dir: &std::path::Path, name: &str) -> Run {
     let record = dir.join(format!("{name}.mcap"));
     let output = hil_support::run(&[
         "--mode",
         "lockstep",
         "--controller",
         "nmpc",
-        "--scenario",
-        scenario.to_str().expect("utf-8 path"),
         "--record",
         record.to_str().expect("utf-8 path"),
         "--json",
@@ -35,51 +42,93 @@ fn lockstep_run(dir: &std::path::Path, scenario: &std::path::Path, name: &str) -
     let summary = hil_support::summary(&output);
     let recording = read_recording(&record).expect("recording");
     assert!(recording.integrity.complete, "{:?}", recording.integrity);
-    let actuations: Vec<_> = recording
-        .samples::<Actuation>()
-        .map(|a| a.value_bits())
-        .collect();
-    let truths: Vec<_> = recording
-        .samples::<PlantTruth>()
-        .map(|t| t.value_bits())
-        .collect();
-    assert_eq!(summary["cycles"].as_u64(), Some(actuations.len() as u64));
-    (
-        actuations,
-        truths,
-        recording.config_toml.expect("config attachment"),
-    )
+    assert_eq!(summary["cycles"].as_u64(), Some(CYCLES as u64), "{summary}");
+    assert_eq!(summary["deadline_misses"].as_u64(), Some(0), "{summary}");
+    Run { recording, summary }
+}
+
+/// The `value_bits` of every sample of stream `T`, in recorded order.
+fn stream<T: RecordedSample, const N: usize>(
+    recording: &Recording,
+    bits: impl Fn(&T) -> [u64; N],
+) -> Vec<[u64; N]> {
+    recording.samples::<T>().map(|s| bits(&s)).collect()
+}
+
+/// `stream` of the in-process records.
+fn simulated<const N: usize>(
+    run: &SimulationRun,
+    bits: impl Fn(&CycleRecord) -> [u64; N],
+) -> Vec<[u64; N]> {
+    run.records.iter().map(bits).collect()
+}
+
+/// The first cycle where `a` and `b` differ.
+fn first_difference<const N: usize>(a: &[[u64; N]], b: &[[u64; N]]) -> Option<usize> {
+    a.iter()
+        .zip(b)
+        .position(|(x, y)| x != y)
+        .or((a.len() != b.len()).then(|| a.len().min(b.len())))
 }
 
 #[test]
-fn lockstep_runs_are_bit_identical_to_each_other_and_to_simulate() {
+fn lockstep_runs_of_the_whole_scenario_are_bit_identical_to_each_other_and_to_simulate() {
     let dir = hil_support::scratch_dir("determinism");
-    // 3 torque steps of 10 ms: transients in every segment, 120 cycles at 4 kHz.
-    let scenario_path = hil_support::write_scenario(&dir, "steps", 0.01, &[0.0, 29.0, -58.0]);
-    let (a1, t1, config_toml) = lockstep_run(&dir, &scenario_path, "first");
-    let (a2, t2, _) = lockstep_run(&dir, &scenario_path, "second");
-    assert_eq!(a1.len(), 120);
-    assert_eq!(t1.len(), 120);
-    assert_eq!(a1, a2, "actuation streams differ between two lockstep runs");
-    assert_eq!(
-        t1, t2,
-        "plant truth streams differ between two lockstep runs"
-    );
+    let first = lockstep_run(&dir, "first");
+    let second = lockstep_run(&dir, "second");
 
     // The recording describes itself: simulate its own configuration in one process.
-    let config = Config::from_toml(&config_toml, &dir.join("recorded.toml")).expect("config");
+    let config_toml = first
+        .recording
+        .config_toml
+        .as_deref()
+        .expect("config attachment");
+    let config = Config::from_toml(config_toml, &dir.join("recorded.toml")).expect("config");
     let machine = MachineData::load(&config.machine.data_file).expect("machine data");
-    let scenario = Scenario::load(&scenario_path).expect("scenario");
-    let mut simulation = Simulation::new(&config, &machine, scenario).expect("simulation");
-    let mut sim_actuations = Vec::new();
-    let mut sim_truths = Vec::new();
-    while !simulation.is_finished() {
-        let record = simulation.step();
-        sim_actuations.push(record.actuation.value_bits());
-        sim_truths.push(record.truth.value_bits());
+    let scenario = config.load_scenario().expect("scenario");
+    let simulation = Simulation::new(&config, &machine, scenario).expect("simulation");
+    assert_eq!(simulation.cycles(), CYCLES as u64);
+    let run = simulation.run();
+
+    macro_rules! compare {
+        ($t:ty, $field:ident) => {{
+            let a = stream::<$t, _>(&first.recording, <$t>::value_bits);
+            let b = stream::<$t, _>(&second.recording, <$t>::value_bits);
+            let s = simulated(&run, |r| r.$field.value_bits());
+            assert_eq!(a.len(), CYCLES, "{} samples", stringify!($t));
+            assert_eq!(
+                first_difference(&a, &b),
+                None,
+                "{} streams differ between two lockstep runs at that cycle",
+                stringify!($t)
+            );
+            assert_eq!(
+                first_difference(&a, &s),
+                None,
+                "{} of the HIL run differs from simulate at that cycle",
+                stringify!($t)
+            );
+        }};
     }
-    assert_eq!(a1, sim_actuations, "HIL actuations differ from simulate");
-    assert_eq!(t1, sim_truths, "HIL plant truth differs from simulate");
-    // The run is not trivial: the voltage changes.
-    assert!(a1.iter().any(|a| a[1] != a1[0][1]));
+    compare!(Measurement, measurement);
+    compare!(Setpoint, setpoint);
+    compare!(Actuation, actuation);
+    compare!(ControllerState, state);
+    compare!(PlantTruth, truth);
+
+    // The summaries' RMS current error is the one of simulate (the README's 1.692428 A;
+    // the recorder sums in arrival order: equal up to rounding).
+    let rms = run.metrics(&MetricsSettings::default()).rms_current_error_a;
+    for summary in [&first.summary, &second.summary] {
+        let hil = summary["rms_current_error_a"].as_f64().expect("rms");
+        assert!(
+            (hil - rms).abs() <= 1e-9 * rms,
+            "HIL RMS {hil} A, simulate {rms} A"
+        );
+    }
+    eprintln!("9000 cycles bit-identical; RMS current error {rms:.6} A");
+    // The run is not trivial: the voltage changes and every torque step is taken.
+    let actuations = stream::<Actuation, _>(&first.recording, Actuation::value_bits);
+    assert!(actuations.iter().any(|a| a[1] != actuations[0][1]));
+    assert!(run.records.iter().any(|r| r.truth.torque_rsm_nm < -50.0));
 }

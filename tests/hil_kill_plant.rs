@@ -1,6 +1,9 @@
 //! Issue 5 point 7: `kill -9` of the plant. Under the launcher: the run fails naming the
-//! plant, the controller and the recorder are stopped, the recording is readable up to
-//! the failure. On its own: the controller notices that the plant is gone and stops.
+//! plant, the controller and the recorder are stopped (the plant and the controller within
+//! the 100 ms the launcher documents), the recording is readable up to the failure. On its
+//! own: the controller notices that the plant is gone and stops, after the 100 ms silence
+//! its detector waits for (`hil::controller::PLANT_SILENCE`) and within one wait slice
+//! (10 ms) plus the clean-up of the dead plant's resources and its exit.
 
 mod hil_support;
 
@@ -10,6 +13,14 @@ use std::time::{Duration, Instant};
 use rsm_config::{Config, ControllerKind, RunMode};
 use rsm_ipc::{CycleTiming, Measurement, RunId};
 use rsm_recordings::read_recording;
+
+/// The controller's silence before it checks whether the plant is gone
+/// (`hil::controller::PLANT_SILENCE`).
+const PLANT_SILENCE: Duration = Duration::from_millis(100);
+/// The slice of its wait between two checks (`hil::controller::WAIT_SLICE_NS`).
+const WAIT_SLICE: Duration = Duration::from_millis(10);
+/// Removing the dead plant's iceoryx2 resources, the controller's report and its exit.
+const CLEANUP_AND_EXIT: Duration = Duration::from_millis(100);
 
 #[test]
 fn killing_the_plant_fails_the_run_and_keeps_the_recording() {
@@ -85,9 +96,9 @@ fn a_controller_on_its_own_stops_when_the_plant_is_killed() {
         plant.try_wait().expect("plant status").is_none(),
         "the plant runs"
     );
+    let killed = Instant::now();
     plant.kill().expect("kill -9 the plant");
     plant.wait().expect("plant reaped");
-    let killed = Instant::now();
     let output = controller.wait_with_output().expect("controller");
     assert!(output.status.success());
     let report: serde_json::Value = serde_json::from_str(
@@ -99,6 +110,16 @@ fn a_controller_on_its_own_stops_when_the_plant_is_killed() {
     .expect("controller report");
     assert_eq!(report["stop"], "plant_gone");
     assert!(report["cycles"].as_u64().is_some_and(|n| n > 0));
-    // noticed after a silence of 100 ms (plus the cleanup of the dead plant's resources)
-    assert!(killed.elapsed() < Duration::from_secs(10));
+    // Noticed after the silence, not before (the last measurement came before the kill),
+    // and within a wait slice of it plus the clean-up of the dead plant's resources.
+    let stopped = killed.elapsed();
+    eprintln!("the controller stopped {stopped:?} after the kill");
+    assert!(
+        stopped >= PLANT_SILENCE,
+        "stopped {stopped:?} after the kill"
+    );
+    assert!(
+        stopped <= PLANT_SILENCE + WAIT_SLICE + CLEANUP_AND_EXIT,
+        "stopped {stopped:?} after the kill"
+    );
 }

@@ -1,8 +1,14 @@
 //! Issue 5 point 4: the `[run.realtime]` options reach the plant and controller processes:
 //! SCHED_FIFO with the configured priority, locked memory, and each process's CPU list as
 //! its affinity set (the whole list, not one CPU of it), read back from `/proc` while the
-//! run is going; the recorder keeps normal scheduling. Where the system refuses a setting
-//! (no CAP_SYS_NICE, a memlock limit), the process must say so on stderr instead.
+//! run is going; the recorder keeps normal scheduling and the whole CPU set.
+//!
+//! Every setting must be verified: the test fails if one was not applied, even when the
+//! process warned about it on stderr, and if `/proc` cannot be read for a process.
+//! Opt-out for unprivileged hosts (no CAP_SYS_NICE, a memlock limit, a restricted `/proc`):
+//! `RSM_HIL_ALLOW_UNPRIVILEGED=1` accepts, per setting, the process's warning that the
+//! system refused it instead, and a missing `/proc` reading of the recorder; the test then
+//! prints what it did not verify. A root host (as this project's CI) needs no opt-out.
 
 mod hil_support;
 
@@ -10,6 +16,14 @@ use std::time::{Duration, Instant};
 
 use rsm_config::Config;
 use rsm_ipc::realtime::allowed_cpus;
+
+/// The explicit opt-out of the full checks (module documentation).
+const ALLOW_UNPRIVILEGED: &str = "RSM_HIL_ALLOW_UNPRIVILEGED";
+
+/// Whether the opt-out is set (to `1`).
+fn unprivileged_allowed() -> bool {
+    std::env::var(ALLOW_UNPRIVILEGED).is_ok_and(|v| v == "1")
+}
 
 /// What `/proc` says about a process's main thread.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -59,14 +73,22 @@ fn scheduling(pid: i32) -> Option<Scheduling> {
 }
 
 /// Polls `pid` until `done` holds for its scheduling (the process applies its options
-/// after its set-up), or returns the last reading.
+/// after its set-up), or returns the last reading it got (the process may have exited).
 fn settled(pid: i32, done: impl Fn(&Scheduling) -> bool) -> Option<Scheduling> {
     let start = Instant::now();
     let mut last = None;
     while start.elapsed() < Duration::from_secs(20) {
-        last = scheduling(pid);
-        if last.as_ref().is_some_and(&done) {
-            break;
+        match scheduling(pid) {
+            Some(reading) => {
+                let finished = done(&reading);
+                last = Some(reading);
+                if finished {
+                    break;
+                }
+            }
+            // Gone (or unreadable) after a reading: keep that one.
+            None if last.is_some() => break,
+            None => {}
         }
         std::thread::sleep(Duration::from_millis(5));
     }
@@ -113,6 +135,8 @@ fn fifo_locked_memory_and_cpu_sets_reach_the_processes() {
     assert!(output.status.success(), "the run: {stderr}");
     eprintln!("plant {plant_seen:?}\ncontroller {controller_seen:?}\nrecorder {recorder_seen:?}");
 
+    let allow = unprivileged_allowed();
+    let mut not_verified = Vec::new();
     for (name, seen, cpus) in [
         ("plant", plant_seen, &plant_cpus),
         ("controller", controller_seen, &controller_cpus),
@@ -123,26 +147,64 @@ fn fifo_locked_memory_and_cpu_sets_reach_the_processes() {
                 .lines()
                 .any(|l| l.starts_with(&format!("{name}: warning: {setting}")))
         };
-        assert!(
-            seen.cpus == *cpus || warned("affinity to CPUs"),
-            "{name}: affinity {:?}, configured {cpus:?}; stderr: {stderr}",
-            seen.cpus
-        );
-        assert!(
-            (seen.policy == 1 && seen.rt_priority == PRIORITY) || warned("SCHED_FIFO"),
-            "{name}: policy {} priority {}; stderr: {stderr}",
-            seen.policy,
-            seen.rt_priority
-        );
-        assert!(
-            seen.locked_kb > 0 || warned("mlockall"),
-            "{name}: nothing locked; stderr: {stderr}"
-        );
+        let checks = [
+            (
+                "affinity to CPUs",
+                seen.cpus == *cpus,
+                format!("affinity {:?}, configured {cpus:?}", seen.cpus),
+            ),
+            (
+                "SCHED_FIFO",
+                seen.policy == 1 && seen.rt_priority == PRIORITY,
+                format!(
+                    "policy {} priority {}, configured FIFO {PRIORITY}",
+                    seen.policy, seen.rt_priority
+                ),
+            ),
+            (
+                "mlockall",
+                seen.locked_kb > 0,
+                format!("{} kB locked", seen.locked_kb),
+            ),
+        ];
+        for (setting, applied, what) in checks {
+            if applied {
+                continue;
+            }
+            assert!(
+                allow && warned(setting),
+                "{name}: {setting} not applied ({what}); {}; stderr: {stderr}",
+                if warned(setting) {
+                    format!("the process warned, accepted only with {ALLOW_UNPRIVILEGED}=1")
+                } else {
+                    "and no warning".to_owned()
+                }
+            );
+            not_verified.push(format!("{name}: {setting} (refused by the system: {what})"));
+        }
     }
     // The recorder never gets SCHED_FIFO (it compresses; it must not starve the others).
-    if let Some(recorder) = recorder_seen {
-        assert_eq!(recorder.policy, 0, "recorder {recorder:?}");
-        assert_eq!(recorder.cpus, allowed, "recorder {recorder:?}");
+    match recorder_seen {
+        Some(recorder) => {
+            assert_eq!(recorder.policy, 0, "recorder {recorder:?}");
+            assert_eq!(recorder.cpus, allowed, "recorder {recorder:?}");
+        }
+        None => {
+            assert!(
+                allow,
+                "no /proc reading of the recorder (accepted only with {ALLOW_UNPRIVILEGED}=1)"
+            );
+            not_verified
+                .push("recorder: normal scheduling and CPU set (no /proc reading)".to_owned());
+        }
+    }
+    if not_verified.is_empty() {
+        eprintln!("every realtime setting verified");
+    } else {
+        eprintln!(
+            "NOT VERIFIED ({ALLOW_UNPRIVILEGED}=1):\n  {}",
+            not_verified.join("\n  ")
+        );
     }
 }
 

@@ -5,9 +5,64 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::OnceLock;
 
-/// u = R i + omega J Psi(i) at i = MTPA(58 N*m) = (16.45, 31.99) A, 157 rad/s, FEM map.
-const U_DQ_V: (f64, f64) = (-123.625346, 271.554346);
+use nalgebra::{Matrix2, Vector2};
+use rsm_config::{Config, FluxInterpolation};
+use rsm_machine::fem::{FemFluxMap, Interpolation, MachineData};
+use rsm_machine::flux_model::{FluxModel, torque_gradient_nm_per_a, torque_nm};
+use rsm_machine::mtpa::mtpa_point;
+
+/// The torque of the operating point in N*m.
+const TORQUE_NM: f64 = 58.0;
+/// The speed of the operating point in rad/s.
+const SPEED_RAD_S: f64 = 157.0;
+
+/// The operating point, derived from the machine data: the current `i = MTPA(58 N*m)` on
+/// the C1-smooth FEM map (where the MTPA is stationary; the controller's table and the
+/// README use it), and the voltage whose steady state it is on the plant's FEM map (the
+/// interpolation of `config/default.toml`, which `plant open-loop` uses),
+/// `u = R_s i + omega_el J Psi(i)` at 157 rad/s with the plant's R_s.
+struct OperatingPoint {
+    i_dq_a: Vector2<f64>,
+    u_dq_v: Vector2<f64>,
+    /// The torque at `i` on the smooth map (58 N*m).
+    mtpa_torque_nm: f64,
+    /// The plant's torque at `i` (eq. 2 on its map).
+    torque_nm: f64,
+    /// |grad T| at `i` in N*m/A.
+    torque_gradient_nm_per_a: f64,
+}
+
+fn operating_point() -> &'static OperatingPoint {
+    static POINT: OnceLock<OperatingPoint> = OnceLock::new();
+    POINT.get_or_init(|| {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let config = Config::load(root.join("config/default.toml")).expect("default config");
+        let machine = MachineData::load(&config.machine.data_file).expect("machine data");
+        let interpolation = match config.plant.flux_interpolation {
+            FluxInterpolation::Bilinear => Interpolation::Bilinear,
+            FluxInterpolation::Smooth => Interpolation::Hermite,
+        };
+        let map = FemFluxMap::from_machine_data(&machine, interpolation);
+        let smooth = FemFluxMap::from_machine_data(&machine, Interpolation::Hermite);
+        let pole_pairs = f64::from(machine.rsm.pole_pairs);
+        let i = mtpa_point(&smooth, pole_pairs, TORQUE_NM)
+            .expect("MTPA(58 N*m)")
+            .i_dq_a();
+        let (psi, jacobian) = map.psi_and_jacobian(&i);
+        let j = Matrix2::new(0.0, -1.0, 1.0, 0.0);
+        let omega_el = pole_pairs * SPEED_RAD_S;
+        OperatingPoint {
+            i_dq_a: i,
+            u_dq_v: machine.rsm.stator_resistance_ohm * i + omega_el * (j * psi),
+            mtpa_torque_nm: torque_nm(pole_pairs, &i, &smooth.psi_dq_wb(&i)),
+            torque_nm: torque_nm(pole_pairs, &i, &psi),
+            torque_gradient_nm_per_a: torque_gradient_nm_per_a(pole_pairs, &i, &psi, &jacobian)
+                .norm(),
+        }
+    })
+}
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("rsm-hil-open-loop-{name}-{}", std::process::id()));
@@ -26,19 +81,21 @@ fn open_loop(input: &Path, extra: &[&str]) -> Output {
         .expect("rsm-hil plant open-loop")
 }
 
-/// The ramp of the README: 0 to U_DQ_V over 0.2 s, then held until `end_s`.
+/// The ramp of the README: 0 to the operating point's voltage over 0.2 s, then held (at
+/// full precision) until `end_s`.
 fn ramp_csv(end_s: f64) -> String {
+    let u = operating_point().u_dq_v;
     let mut text = String::from("t_s,u_d_v,u_q_v\n");
     for k in 0..=100 {
         let share = f64::from(k) / 100.0;
         text += &format!(
             "{:.3},{:.6},{:.6}\n",
             f64::from(k) * 0.002,
-            U_DQ_V.0 * share,
-            U_DQ_V.1 * share
+            u.x * share,
+            u.y * share
         );
     }
-    text += &format!("{end_s},{},{}\n", U_DQ_V.0, U_DQ_V.1);
+    text += &format!("{end_s},{},{}\n", u.x, u.y);
     text
 }
 
@@ -78,12 +135,28 @@ fn the_ideal_source_reaches_the_58_nm_operating_point() {
     assert_eq!(rows[0][0], 0.0);
     let last = &rows[12];
     assert!((last[0] - 3.0).abs() < 1e-9);
-    // The steady state is the FEM-map solution at MTPA(58 N*m) (to the printed digits of
-    // the voltage: 1e-6 V gives far below 1e-3 A).
-    assert!((last[1] - 16.45).abs() < 1e-3, "i_d {}", last[1]);
-    assert!((last[2] - 31.99).abs() < 1e-3, "i_q {}", last[2]);
-    assert!((last[5] - 58.0).abs() < 0.02, "torque {}", last[5]);
-    assert_eq!(last[6], 157.0);
+    // The steady state is the FEM-map solution at MTPA(58 N*m) (the held voltage is printed
+    // at full precision; the CSV's current to 1e-3 A at the least), with the plant map's
+    // torque there (58 N*m on the smooth map, 0.27 % less on the bilinear one).
+    let point = operating_point();
+    eprintln!(
+        "MTPA(58 N*m) = {:?} A, u = {:?} V, plant torque there {} N*m; last row {last:?}",
+        point.i_dq_a, point.u_dq_v, point.torque_nm
+    );
+    assert!(
+        (point.mtpa_torque_nm - TORQUE_NM).abs() < 1e-6,
+        "{}",
+        point.mtpa_torque_nm
+    );
+    assert!((last[1] - point.i_dq_a.x).abs() < 1e-3, "i_d {}", last[1]);
+    assert!((last[2] - point.i_dq_a.y).abs() < 1e-3, "i_q {}", last[2]);
+    let torque_bound_nm = point.torque_gradient_nm_per_a * 1e-3 * 2.0_f64.sqrt();
+    assert!(
+        (last[5] - point.torque_nm).abs() < torque_bound_nm,
+        "torque {} N*m, bound {torque_bound_nm} N*m",
+        last[5]
+    );
+    assert_eq!(last[6], SPEED_RAD_S);
 }
 
 /// With `--free-shaft` the load machine holds the speed: with its torque feed-forward on

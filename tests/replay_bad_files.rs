@@ -1,5 +1,6 @@
 //! Bad input files for `replay` and `report`: a truncated recording (recorder killed), a
-//! corrupt chunk, an unknown schema version, an empty file, a missing file. Each is either
+//! corrupt chunk, an unknown schema version, an empty file, a missing file, a recording
+//! without its configuration and one whose configuration does not load. Each is either
 //! recovered (every complete message, with a warning saying how many were lost or that the
 //! count is unknown) or a clear error naming the file with exit code 2; never a panic.
 
@@ -200,10 +201,54 @@ fn a_missing_file_is_an_error_naming_it() {
     assert_bad_input(&path, &dir.join("out"), "cannot read recording");
 }
 
+/// A recording like the recorder writes it, but without its `config.toml` attachment (every
+/// other record copied): `replay --rerun` says it holds no configuration, naming the file.
 #[test]
 fn a_recording_without_configuration_cannot_be_rerun() -> Result<(), Box<dyn Error>> {
     let dir = temp_dir("bad-no-config");
+    let complete = short_recording(&dir, "complete.mcap", CYCLES);
+    let bytes = std::fs::read(&complete)?;
     let path = dir.join("no-config.mcap");
+    let mut writer = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&path)?))?;
+    let mut attachments = 0;
+    for record in mcap::read::LinearReader::new(&bytes)? {
+        match record? {
+            mcap::records::Record::Metadata(metadata) => writer.write_metadata(&metadata)?,
+            mcap::records::Record::Attachment { .. } => attachments += 1,
+            _ => {}
+        }
+    }
+    assert_eq!(attachments, 1, "the recorder's layout has one attachment");
+    let mut messages = 0;
+    for message in mcap::MessageStream::new(&bytes)? {
+        writer.write(&message?)?;
+        messages += 1;
+    }
+    writer.finish()?;
+    drop(writer);
+    let loaded = open_recording(&path)?;
+    assert_eq!(loaded.recording.config_toml, None);
+    assert_eq!(loaded.recording.integrity.messages_read, messages);
+    assert_eq!(loaded.recording.count(Stream::Measurement), CYCLES as usize);
+
+    let output = rsm_hil(&["replay", &path.display().to_string(), "--rerun"]);
+    let (_, stderr) = texts(&output);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(
+        stderr.contains("it holds no configuration (attachment `config.toml`)"),
+        "{stderr}"
+    );
+    assert!(stderr.contains(&path.display().to_string()), "{stderr}");
+    Ok(())
+}
+
+/// A recording whose stored configuration names a machine data file that is gone:
+/// `replay --rerun` says the configuration does not load, naming the missing file.
+#[test]
+fn a_recording_whose_configuration_does_not_load_cannot_be_rerun() -> Result<(), Box<dyn Error>> {
+    let dir = temp_dir("bad-config");
+    let path = dir.join("bad-config.mcap");
     let info = rsm_recordings::RecordingInfo {
         run_id: "x".to_owned(),
         config_toml: "[machine]\ndata_file = \"/nonexistent/rsm_fem.json\"\n".to_owned(),

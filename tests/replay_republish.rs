@@ -36,16 +36,18 @@ fn live_controller(
     stop: Arc<AtomicBool>,
 ) -> thread::JoinHandle<u64> {
     thread::spawn(move || {
+        // Built before it connects: the republisher starts once the ports exist.
+        let mut controller = build_controller(&config, &machine()).expect("controller");
         let node = IpcNode::new("test-controller", ServiceNames::new(run_id)).expect("node");
+        // A deep buffer: a host stall of this thread delays answers but loses no measurement.
         let measurements = node
-            .subscriber::<Measurement>(SubscriberRole::RealTime)
+            .subscriber::<Measurement>(SubscriberRole::Recorder)
             .expect("subscriber");
         let setpoints = node
             .subscriber::<Setpoint>(SubscriberRole::RealTime)
             .expect("subscriber");
         let actuations = node.publisher::<Actuation>().expect("publisher");
         let states = node.publisher::<ControllerState>().expect("publisher");
-        let mut controller = build_controller(&config, &machine()).expect("controller");
         let mut setpoint = Setpoint::default();
         let mut answered = 0;
         while !stop.load(Ordering::Acquire) {
@@ -205,6 +207,9 @@ fn the_controller_process_answers_the_republished_inputs_as_recorded() -> Result
     Ok(())
 }
 
+/// One late wake-up of a loaded 2-core host plus the answer to the last measurement, in s.
+const LAST_WAKE_UP_AND_ANSWER_S: f64 = 0.010;
+
 #[test]
 fn paced_republishing_follows_the_recorded_timing() -> Result<(), Box<dyn Error>> {
     const CYCLES: u64 = 40;
@@ -221,13 +226,23 @@ fn paced_republishing_follows_the_recorded_timing() -> Result<(), Box<dyn Error>
         .join()
         .map_err(|_| "controller thread panicked")?;
     assert_eq!(summary.published, CYCLES);
-    assert!(answered <= CYCLES && summary.answered <= answered);
-    // Absolute wake-ups: the last sample is published no earlier than its recorded offset
-    // over the speed, (CYCLES - 1) * 250 us / 0.5.
+    // The live controller (PI, microseconds per answer) keeps up with a measurement every
+    // 0.5 ms: it answers every one, and the republisher receives every answer.
+    assert_eq!(answered, CYCLES);
+    assert_eq!(summary.answered, CYCLES);
+    assert_eq!(summary.unanswered, 0);
+    // Absolute wake-ups: the last sample is published at its recorded offset over the
+    // speed, (CYCLES - 1) * 250 us / 0.5, no earlier, and late by one wake-up only (a late
+    // wake-up does not shift the later samples); then its answer arrives.
     let span_s = (CYCLES - 1) as f64 * 250e-6 / 0.5;
     assert!(
         summary.duration_s >= span_s,
         "{} < {span_s}",
+        summary.duration_s
+    );
+    assert!(
+        summary.duration_s <= span_s + LAST_WAKE_UP_AND_ANSWER_S,
+        "{} s for a span of {span_s} s",
         summary.duration_s
     );
     assert!(summary.recorded.is_none());

@@ -36,17 +36,25 @@ fn png_size(path: &Path) -> Result<(u32, u32), Box<dyn Error>> {
 }
 
 fn record(dir: &Path, name: &str, kind: ControllerKind) -> std::path::PathBuf {
+    record_with_rms(dir, name, kind).0
+}
+
+/// [`record`] and the RMS current error of the recorded cycles, computed here from the
+/// in-process records (`|i_ref,k - i_k|` with the plant's true current,
+/// [`rsm_hil::simulation::CycleRecord::current_error_a`]).
+fn record_with_rms(dir: &Path, name: &str, kind: ControllerKind) -> (std::path::PathBuf, f64) {
     let config = config(kind);
     let records = simulate_cycles(&config, paper_157_compressed(&config, 0.025), CYCLES);
     let path = dir.join(name);
     write_recording(&path, &config, &records);
-    path
+    let sum_sq: f64 = records.iter().map(|r| r.current_error_a().powi(2)).sum();
+    (path, (sum_sq / records.len() as f64).sqrt())
 }
 
 #[test]
 fn a_report_draws_every_figure_and_the_summary() -> Result<(), Box<dyn Error>> {
     let dir = temp_dir("report-single");
-    let path = record(&dir, "nmpc.mcap", ControllerKind::Nmpc);
+    let (path, expected_rms) = record_with_rms(&dir, "nmpc.mcap", ControllerKind::Nmpc);
     let output = rsm_hil(&["report", &path.display().to_string(), "--json"]);
     let (stdout, stderr) = texts(&output);
     assert_eq!(output.status.code(), Some(0), "{stderr}");
@@ -82,9 +90,13 @@ fn a_report_draws_every_figure_and_the_summary() -> Result<(), Box<dyn Error>> {
     let p = &summary["turnaround_us"];
     assert!(p["p50"].as_f64() <= p["p99"].as_f64() && p["p99"].as_f64() <= p["max"].as_f64());
     let rms = summary["rms_current_error_a"].as_f64().ok_or("rms")?;
-    // Steps of up to 58 N m (about 60 A of reference): a tracking controller's RMS error
-    // over four steps is a few A, far below the reference.
-    assert!(rms > 0.0 && rms < 20.0, "{rms}");
+    // The RMS of the recorded cycles' current errors, computed from the records (summed in
+    // another order: equal up to rounding). Steps of up to 58 N m: a few A, not zero.
+    assert!(
+        (rms - expected_rms).abs() <= 1e-9 * expected_rms,
+        "report {rms} A, records {expected_rms} A"
+    );
+    assert!(expected_rms > 0.1, "{expected_rms}");
     assert_eq!(summary["recording"], path.display().to_string());
     assert_eq!(summary["controller"], "nmpc");
     assert!(summary.get("compare").is_none());

@@ -43,17 +43,27 @@ fn nested_counts_are_separate() {
     assert_eq!(inner.first_backtrace, None);
 }
 
+/// A worker's allocations are not counted on the thread that spawned it, and the worker
+/// counts its own: exactly its 100 boxes. A panic in the worker (an assertion failing there)
+/// fails the test: it is re-raised on this thread, not dropped with the join result.
 #[test]
 fn other_threads_are_not_counted() {
     let (_, seen) = counted(false, || {
         std::thread::scope(|scope| {
             // The spawn itself allocates on this thread; the worker's allocations do not count.
             let worker = scope.spawn(|| {
-                for _ in 0..100 {
-                    black_box(Box::new(black_box(0_u64)));
-                }
+                let (_, own) = counted(false, || {
+                    for _ in 0..100 {
+                        black_box(Box::new(black_box(0_u64)));
+                    }
+                });
+                assert_eq!(own.count, 100, "the worker's own count");
+                own.count
             });
-            let _ = worker.join();
+            match worker.join() {
+                Ok(count) => assert_eq!(count, 100),
+                Err(panic) => std::panic::resume_unwind(panic),
+            }
         });
     });
     assert!(seen.count < 100, "{seen:?}");

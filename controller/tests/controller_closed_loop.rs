@@ -24,6 +24,10 @@ struct StepRecord {
     error_a: Vec<f64>,
     reference_a: f64,
     saturated: Vec<bool>,
+    /// |u_ref| of the last sample: the steady-state voltage of eq. 3 at the reference.
+    steady_state_v: f64,
+    /// The disk radius u_dc / sqrt(3) in V.
+    radius_v: f64,
 }
 
 fn run(kind: ControllerKind, delay_compensation: bool) -> StepRecord {
@@ -44,6 +48,8 @@ fn run(kind: ControllerKind, delay_compensation: bool) -> StepRecord {
         error_a: Vec::new(),
         reference_a: 0.0,
         saturated: Vec::new(),
+        steady_state_v: 0.0,
+        radius_v: radius,
     };
     for k in 0..BEFORE + STEP {
         let setpoint = Setpoint {
@@ -66,6 +72,7 @@ fn run(kind: ControllerKind, delay_compensation: bool) -> StepRecord {
             record.reference_a = i_ref.norm();
             let u = nalgebra::Vector2::from(state.u_cmd_dq_v);
             record.saturated.push(u.norm() >= 0.99 * radius);
+            record.steady_state_v = nalgebra::Vector2::from(state.u_ref_dq_v).norm();
         }
         applied = actuation;
         m = next;
@@ -115,15 +122,38 @@ fn nmpc_reaches_the_reference_in_the_saturated_step() {
     }
 }
 
-/// PI baseline: stays voltage-saturated through the step and does not reach the
-/// reference (the paper's finding).
+/// PI baseline: stays voltage-saturated through the whole step, from its first sample, and
+/// does not reach the reference (the paper's finding).
+///
+/// Where saturation must hold: the steady-state voltage of the 58 N m reference at
+/// 157 rad/s (`|R i_ref + w J psi(i_ref)|`) is within 10 % of the disk radius (asserted), so a
+/// command inside the disk leaves a margin of at most some 32 V for the PI part; its
+/// proportional gain (`500 1/s` times the reduced inductance, several V/A) turns the error
+/// of every sample of the step (at least 5.5 A, asserted; 7.9 A at the end) into more
+/// than that margin, so every sample of the step is on the disk.
 #[test]
 fn pi_stays_saturated_and_misses_the_reference() {
     let r = run(ControllerKind::Pi, false);
     assert!(
-        r.saturated[STEP - 200..].iter().all(|s| *s),
-        "PI left saturation"
+        r.steady_state_v > 0.9 * r.radius_v,
+        "the reference's steady state {} V is far inside the disk {} V",
+        r.steady_state_v,
+        r.radius_v
     );
+    let smallest_error = r.error_a.iter().copied().fold(f64::INFINITY, f64::min);
+    let left = r.saturated.iter().filter(|s| !**s).count();
+    let first_left = r.saturated.iter().position(|s| !*s);
+    eprintln!(
+        "PI: steady state of the reference {:.1} V, disk {:.1} V; smallest error \
+         {smallest_error:.2} A; {left} of {STEP} samples of the step off the disk (first: \
+         {first_left:?})",
+        r.steady_state_v, r.radius_v
+    );
+    assert!(
+        r.saturated.iter().all(|s| *s),
+        "PI left saturation in {left} of {STEP} samples of the step, first at sample {first_left:?}"
+    );
+    assert!(smallest_error > 5.5, "error down to {smallest_error} A");
     let last = r.error_a[STEP - 1];
     assert!(
         last > 0.02 * r.reference_a,

@@ -48,7 +48,9 @@ fn tables_at_node(data: &MachineData, k: usize, j: usize) -> [f64; 6] {
 }
 
 /// One step of the law of §2.2-2.5 written out by hand in scalars. Returns
-/// (u_d, u_q, I_d', I_q') for the state (I_d, I_q, u_old_d, u_old_q).
+/// (u_d, u_q, I_d', I_q', integrated, projected) for the state (I_d, I_q, u_old_d,
+/// u_old_q): which branch of the anti-windup (`int_sw` = 1) and of the disk limit was
+/// taken.
 #[allow(clippy::too_many_arguments)]
 fn hand_step(
     t: [f64; 6],
@@ -57,7 +59,7 @@ fn hand_step(
     omega: f64,
     integral: (f64, f64),
     u_old: (f64, f64),
-) -> (f64, f64, f64, f64) {
+) -> (f64, f64, f64, f64, bool, bool) {
     let [psi_d, psi_q, l_dd, l_dq, l_qd, l_qq] = t;
     let l_dy = l_dd - l_dq * l_qd / l_qq;
     let l_qy = l_qq - l_dq * l_qd / l_dd;
@@ -83,11 +85,19 @@ fn hand_step(
     let (mut u_d, mut u_q) = (u_ff_d + u_pi_d, u_ff_q + u_pi_q);
     let radius = U_DC / 3f64.sqrt();
     let norm = (u_d * u_d + u_q * u_q).sqrt();
-    if norm > radius {
+    let projected = norm > radius;
+    if projected {
         u_d *= radius / norm;
         u_q *= radius / norm;
     }
-    (u_d, u_q, next_integral.0, next_integral.1)
+    (
+        u_d,
+        u_q,
+        next_integral.0,
+        next_integral.1,
+        int_sw == 1.0,
+        projected,
+    )
 }
 
 fn assert_close(what: &str, got: f64, want: f64) {
@@ -98,8 +108,11 @@ fn assert_close(what: &str, got: f64, want: f64) {
     );
 }
 
-/// Three consecutive samples from a given state: two at grid nodes, one in the middle of a
-/// cell (bilinear interpolation of the Ls tables = the mean of the four corner values).
+/// Five consecutive samples from a given state: two at grid nodes, one in the middle of a
+/// cell (bilinear interpolation of the Ls tables = the mean of the four corner values), one
+/// with a far reference, and one after it (whose feed-forward reads the projected output);
+/// between them they take both branches of the anti-windup and both of the disk limit,
+/// each checked against the hand computation.
 #[test]
 fn matches_hand_computed_steps() {
     let data = machine();
@@ -166,6 +179,58 @@ fn matches_hand_computed_steps() {
     assert_close("sample 3 I_d", pi.integral_dq_v().x, want3.2);
     assert_close("sample 3 I_q", pi.integral_dq_v().y, want3.3);
     assert_eq!(pi.previous_output_dq_v(), out3.u_dq_v);
+
+    // Sample 4 at the node (16, 32) A again, the reference far away: the PI part leaves the
+    // disk (integrator held) and the output is projected.
+    let i_far = (-40.0, 40.0);
+    let want4 = hand_step(t1, i1, i_far, omega, (want3.2, want3.3), (want3.0, want3.1));
+    let out4 = pi.step(
+        &Vector2::new(i1.0, i1.1),
+        &Vector2::new(i_far.0, i_far.1),
+        omega,
+        U_DC,
+    );
+    assert_close("sample 4 u_d", out4.u_dq_v.x, want4.0);
+    assert_close("sample 4 u_q", out4.u_dq_v.y, want4.1);
+    assert_close("sample 4 I_d", pi.integral_dq_v().x, want4.2);
+    assert_close("sample 4 I_q", pi.integral_dq_v().y, want4.3);
+
+    // Sample 5 back at the cell centre: its feed-forward uses the projected output of
+    // sample 4 as u_old (the saturated output, not u_ff + u_PI).
+    let want5 = hand_step(t3, i3, i_ref, omega, (want4.2, want4.3), (want4.0, want4.1));
+    let out5 = pi.step(
+        &Vector2::new(i3.0, i3.1),
+        &Vector2::new(i_ref.0, i_ref.1),
+        omega,
+        U_DC,
+    );
+    assert_close("sample 5 u_d", out5.u_dq_v.x, want5.0);
+    assert_close("sample 5 u_q", out5.u_dq_v.y, want5.1);
+    assert_close("sample 5 I_d", pi.integral_dq_v().x, want5.2);
+    assert_close("sample 5 I_q", pi.integral_dq_v().y, want5.3);
+
+    // The law takes the hand computation's branches, and the samples take each branch
+    // of both limits: integrating and held (anti-windup), inside the disk and projected.
+    let branches = [
+        (out1, want1),
+        (out2, want2),
+        (out3, want3),
+        (out4, want4),
+        (out5, want5),
+    ]
+    .map(|(out, want)| {
+        assert_eq!((out.integrating, out.saturated), (want.4, want.5));
+        (want.4, want.5)
+    });
+    println!("hand-computed samples (integrating, projected): {branches:?}");
+    for (name, taken) in [
+        ("integrating", branches.iter().any(|b| b.0)),
+        ("integrator held", branches.iter().any(|b| !b.0)),
+        ("inside the disk", branches.iter().any(|b| !b.1)),
+        ("projected onto the disk", branches.iter().any(|b| b.1)),
+    ] {
+        assert!(taken, "no hand-computed sample takes the branch: {name}");
+    }
 }
 
 /// Beyond the table the scheduling clips the current to ±40 A: flux and inductances are
@@ -219,18 +284,21 @@ fn anti_windup_freezes_the_integrator_when_the_pi_part_saturates() {
 }
 
 /// The disk projection is radial: the saturated output has the angle of u_ff + u_PI and
-/// the disk's radius; inside the disk the output is u_ff + u_PI itself.
+/// the disk's radius; inside the disk the output is u_ff + u_PI itself (both branches
+/// taken: two cases outside the disk, one inside).
 #[test]
 fn projection_keeps_the_angle() {
     let data = machine();
     let mut pi = law(&data);
     let i = Vector2::new(8.0, 20.0);
+    let mut saturated = Vec::new();
     for (i_ref, omega) in [
         ((30.0, -30.0), 300.0),
         ((-40.0, 40.0), -330.0),
         ((8.5, 20.5), 10.0),
     ] {
         let out = pi.step(&i, &Vector2::new(i_ref.0, i_ref.1), omega, U_DC);
+        saturated.push(out.saturated);
         let unsaturated = out.u_ff_dq_v + out.u_pi_dq_v;
         let radius = U_DC / 3f64.sqrt();
         if out.saturated {
@@ -246,7 +314,8 @@ fn projection_keeps_the_angle() {
             assert_eq!(out.u_dq_v, unsaturated);
         }
     }
-    // The first two cases saturate.
+    // Both branches are checked: the first two cases saturate, the third does not.
+    assert_eq!(saturated, [true, true, false]);
     let mut pi = law(&data);
     assert!(
         pi.step(&i, &Vector2::new(30.0, -30.0), 300.0, U_DC)

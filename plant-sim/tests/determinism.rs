@@ -69,22 +69,86 @@ fn assert_same_bits(a: &[(Measurement, PlantTruth)], b: &[(Measurement, PlantTru
     }
 }
 
+/// Another seed changes every noisy channel (phase currents a, b, c, speed, DC link: the
+/// channels with a non-zero noise standard deviation), in at least 46 of the 51 samples
+/// each (a current channel repeats its quantised value with probability about
+/// `lsb / (sqrt(2) std sqrt(2 pi))` = 1.4 % per sample), and by what the noise predicts:
+/// the RMS of the difference of two independent draws is `sqrt(2) std` (plus the
+/// quantisation's `lsb^2 / 6` in the variance), within 40 % (four standard errors of an RMS
+/// over 51 samples, `1 / sqrt(2 * 51)` = 10 % each).
 #[test]
 fn seeded_noise_repeats_and_seeds_differ() {
     let (mut config, machine) = noisy_config();
     let a = run(&config, &machine, 50);
     let b = run(&config, &machine, 50);
+    let sensors = config.plant.sensors.clone();
     config.plant.sensors.seed = 43;
     let c = run(&config, &machine, 50);
     let noisy_a: Vec<_> = a.iter().map(|(m, _)| m.value_bits()).collect();
     let noisy_b: Vec<_> = b.iter().map(|(m, _)| m.value_bits()).collect();
     let noisy_c: Vec<_> = c.iter().map(|(m, _)| m.value_bits()).collect();
     assert_eq!(noisy_a, noisy_b);
-    // Another seed: every noisy channel differs in most samples.
-    let differing = noisy_a
-        .iter()
-        .zip(&noisy_c)
-        .filter(|(x, y)| x[4] != y[4] && x[3] != y[3] && x[7] != y[7])
-        .count();
-    assert!(differing > 45, "only {differing} of 51 samples differ");
+    // The seed changes the noise only: the true trajectories are the same.
+    assert!(
+        a.iter()
+            .zip(&c)
+            .all(|((_, ta), (_, tc))| ta.value_bits() == tc.value_bits())
+    );
+    let current_std =
+        (2.0 * sensors.current_noise_std_a.powi(2) + sensors.current_lsb_a.powi(2) / 6.0).sqrt();
+    // (field index in `Measurement::value_bits`, name, value, predicted RMS difference)
+    type Channel = (usize, &'static str, fn(&Measurement) -> f64, f64);
+    let channels: [Channel; 5] = [
+        (2, "i_a", |m| m.i_abc_a[0], current_std),
+        (3, "i_b", |m| m.i_abc_a[1], current_std),
+        (4, "i_c", |m| m.i_abc_a[2], current_std),
+        (
+            6,
+            "omega_m",
+            |m| m.omega_m_rad_s,
+            2f64.sqrt() * sensors.speed_noise_std_rad_s,
+        ),
+        (
+            7,
+            "u_dc",
+            |m| m.u_dc_v,
+            (2.0 * sensors.dc_link_noise_std_v.powi(2) + sensors.dc_link_lsb_v.powi(2) / 6.0)
+                .sqrt(),
+        ),
+    ];
+    for (index, name, value, predicted_rms) in channels {
+        let differing = noisy_a
+            .iter()
+            .zip(&noisy_c)
+            .filter(|(x, y)| x[index] != y[index])
+            .count();
+        let rms = (a
+            .iter()
+            .zip(&c)
+            .map(|((ma, _), (mc, _))| (value(ma) - value(mc)).powi(2))
+            .sum::<f64>()
+            / a.len() as f64)
+            .sqrt();
+        println!(
+            "{name}: {differing} of {} samples differ, RMS difference {rms:.4} (predicted {predicted_rms:.4})",
+            a.len()
+        );
+        assert!(
+            differing > 45,
+            "{name}: only {differing} of 51 samples differ"
+        );
+        assert!(
+            (rms / predicted_rms - 1.0).abs() < 0.4,
+            "{name}: RMS difference {rms}, predicted {predicted_rms}"
+        );
+    }
+    // The noiseless channels (seq, sample time, encoder angle) do not depend on the seed.
+    for index in [0, 1, 5] {
+        assert!(
+            noisy_a
+                .iter()
+                .zip(&noisy_c)
+                .all(|(x, y)| x[index] == y[index])
+        );
+    }
 }

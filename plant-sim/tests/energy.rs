@@ -8,7 +8,10 @@
 //! the line integral `W_mag = 3/2 ∫ i . dψ` along the simulated flux path, by the trapezoidal
 //! rule over the internal steps, independently of the plant's power meters (which
 //! integrate `3/2 u . i`, `3/2 R |i|^2` and `m ω` with the state). The trapezoidal rule is
-//! second order, so the residual must shrink by about 16 when the step is divided by 4.
+//! second order, so the residual must shrink by about 16 when the step is divided by 4, and
+//! it is bounded by the rule's own error estimated on the same path (the trapezoid over every
+//! other sample, Richardson: `(W_h - W_2h) / 3`), within a factor of 2, at each of the three
+//! step sizes.
 //!
 //! The other balances compare state functions (`C u^2 / 2`, `J ω^2 / 2`, `3/4 L |i|^2`)
 //! with the meters, both from the integrator: the residual is its global error, of the
@@ -42,6 +45,8 @@ struct Balance {
     pmsm_residual_j: f64,
     energy: EnergyMeters,
     w_mag_j: f64,
+    /// The same trapezoidal path integral over every other internal sample (step 2h).
+    w_mag_2h_j: f64,
     u_dc_min_v: f64,
 }
 
@@ -94,10 +99,18 @@ fn transient(vsi: VsiModel, integrator: Integrator, internal_step_s: f64) -> Bal
     }
     let end = plant.truth();
     let e = plant.energy().expect("energy meters on");
-    let w_mag_j: f64 = path
-        .windows(2)
-        .map(|w| 1.5 * 0.5 * (w[0].1 + w[1].1).dot(&(w[1].0 - w[0].0)))
-        .sum();
+    let trapezoid = |points: &[(Vector2<f64>, Vector2<f64>)]| -> f64 {
+        points
+            .windows(2)
+            .map(|w| 1.5 * 0.5 * (w[0].1 + w[1].1).dot(&(w[1].0 - w[0].0)))
+            .sum()
+    };
+    let w_mag_j = trapezoid(&path);
+    let mut every_other: Vec<_> = path.iter().copied().step_by(2).collect();
+    if path.len() % 2 == 0 {
+        every_other.extend(path.last().copied());
+    }
+    let w_mag_2h_j = trapezoid(&every_other);
     let p = plant.params();
     let c = p.dc_link.capacitance_f;
     let inertia = p.shaft.inertia_kg_m2;
@@ -116,6 +129,7 @@ fn transient(vsi: VsiModel, integrator: Integrator, internal_step_s: f64) -> Bal
             - 0.75 * l * (i_pmsm.norm_squared() - i_pmsm0.norm_squared()),
         energy: e,
         w_mag_j,
+        w_mag_2h_j,
         u_dc_min_v,
     }
 }
@@ -147,6 +161,24 @@ fn energy_is_conserved_over_a_torque_transient() {
                 coarse.u_dc_min_v,
             );
             assert!(e.rsm_mechanical_j > 100.0 && coarse.w_mag_j > 1.0);
+            // The trapezoidal rule's own error, estimated on the same path by doubling its
+            // step (Richardson: error(h) = (W_h - W_2h) / 3 for a second-order rule), bounds
+            // the residual at every step size, within a factor of 2 (kinks of the bilinear
+            // map and the switching model's uneven intervals; measured up to 1.2).
+            for (h_us, b) in [(10.0, &coarse), (5.0, &half), (2.5, &fine)] {
+                let predicted = (b.w_mag_j - b.w_mag_2h_j) / 3.0;
+                println!(
+                    "{vsi:?}, {integrator:?}, h = {h_us} us: RSM residual {:.3e} J, trapezoid \
+                     error estimate {predicted:.3e} J",
+                    b.rsm_residual_j
+                );
+                assert!(
+                    b.rsm_residual_j.abs() < 2.0 * predicted.abs(),
+                    "{vsi:?}, {integrator:?}, h = {h_us} us: RSM residual {} J, the path \
+                     integral's error estimate {predicted} J",
+                    b.rsm_residual_j
+                );
+            }
             // The trapezoidal path integral: second order in the step.
             assert!(coarse.rsm_residual_j.abs() < 1e-4 * coarse.rsm_scale_j);
             assert!(fine.rsm_residual_j.abs() < coarse.rsm_residual_j.abs() / 8.0);

@@ -98,18 +98,71 @@ fn every_cut_of_a_small_file_is_handled() -> Result<(), Box<dyn Error>> {
     Ok(())
 }
 
-/// Every single-byte change of a small file: never a panic, and a read that succeeds never
-/// returns altered samples (CRCs cover chunks, the data section and the summary).
+/// The bytes of `T`'s samples as read, and as written (`fixture(0..n)`): equal means every
+/// sample came back bit for bit (padding and NaN payloads included, which `==` would not see).
+fn stream_bytes<T: RecordedSample + Fixture>(recording: &Recording, n: u64) -> (Vec<u8>, Vec<u8>) {
+    let mut read = Vec::new();
+    for sample in recording.samples::<T>() {
+        sample.encode_body(&mut read);
+    }
+    let mut written = Vec::new();
+    for k in 0..n {
+        T::fixture(k).encode_body(&mut written);
+    }
+    (read, written)
+}
+
+/// Whether every stream holds exactly the `n` samples written, bit for bit, and no message
+/// was read that did not decode.
+fn all_samples_intact(recording: &Recording, n: u64) -> bool {
+    let streams = [
+        stream_bytes::<Measurement>(recording, n),
+        stream_bytes::<Setpoint>(recording, n),
+        stream_bytes::<Actuation>(recording, n),
+        stream_bytes::<ControllerState>(recording, n),
+        stream_bytes::<PlantTruth>(recording, n),
+        stream_bytes::<CycleTiming>(recording, n),
+    ];
+    streams.iter().all(|(read, written)| read == written)
+        && rsm_ipc::Stream::ALL
+            .iter()
+            .all(|&s| recording.count(s) as u64 == n)
+}
+
+/// The reader reports damage: the file is not complete, or the summary counts messages the
+/// reader did not return.
+fn damage_reported(recording: &Recording) -> bool {
+    let integrity = &recording.integrity;
+    !integrity.complete || integrity.truncated.is_some() || integrity.messages_lost != Some(0)
+}
+
+/// Every single-byte change of a small file: never a panic, and every read that succeeds
+/// either returns everything that was written (exactly what the intact file reads as: all
+/// samples of every stream bit for bit with their log times, the configuration, the
+/// metadata) and says the file is complete, or reports the damage (not complete / messages
+/// lost) and returns a prefix of every stream. No change is accepted
+/// silently: CRCs cover chunks, the data section and the summary.
 #[test]
 fn every_flipped_byte_is_caught_or_harmless() -> Result<(), Box<dyn Error>> {
-    let bytes = common::recording(40, &WriterOptions::default())?;
-    let mut errors = 0;
+    const CYCLES: u64 = 40;
+    let bytes = common::recording(CYCLES, &WriterOptions::default())?;
+    let intact = read_recording_bytes(&bytes)?;
+    assert!(all_samples_intact(&intact, CYCLES) && !damage_reported(&intact));
+    let (mut errors, mut reported, mut harmless) = (0, 0, 0);
+    let mut silent = Vec::new();
     for i in 0..bytes.len() {
         let mut damaged = bytes.clone();
         damaged[i] ^= 0x5a;
         match read_recording_bytes(&damaged) {
             Ok(recording) => {
                 assert_prefixes(&recording);
+                if damage_reported(&recording) {
+                    reported += 1;
+                } else if recording == intact {
+                    harmless += 1;
+                } else {
+                    silent.push(i);
+                }
             }
             Err(e) => {
                 assert!(!e.to_string().is_empty());
@@ -117,6 +170,19 @@ fn every_flipped_byte_is_caught_or_harmless() -> Result<(), Box<dyn Error>> {
             }
         }
     }
+    eprintln!(
+        "{} bytes flipped: {errors} errors, {reported} reads reporting the damage, \
+         {harmless} harmless, {} silently accepted",
+        bytes.len(),
+        silent.len()
+    );
+    assert!(
+        silent.is_empty(),
+        "{} flipped bytes were read as a complete file with altered or missing content \
+         (offsets {:?}...)",
+        silent.len(),
+        &silent[..silent.len().min(20)]
+    );
     assert!(
         errors > bytes.len() / 2,
         "most changes must be detected: {errors}/{}",

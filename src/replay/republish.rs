@@ -226,7 +226,9 @@ pub fn republish(
         setpoints: node.publisher::<Setpoint>()?,
         measurements: node.publisher::<Measurement>()?,
         notifier: node.notifier(EventDirection::PlantToController)?,
-        actuations: node.subscriber::<Actuation>(SubscriberRole::RealTime)?,
+        // A deep buffer: in the paced mode the answers are drained between publications, and
+        // a one-sample buffer would let answer k+1 overwrite answer k before it is counted.
+        actuations: node.subscriber::<Actuation>(SubscriberRole::Recorder)?,
     };
 
     let stop = Arc::new(AtomicBool::new(false));
