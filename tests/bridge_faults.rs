@@ -195,8 +195,8 @@ fn killing_a_remote_endpoint_stops_the_bridge_within_100_ms_naming_it() {
     let elapsed = killed.elapsed();
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(!output.status.success());
-    // A dead board's host answers with ICMP port unreachable: the bridge notices at its
-    // next receive.
+    // A dead board sends nothing more: the bridge's silence limit (50 ms) catches it, or
+    // sooner the port-unreachable answer of the board's host to a last ACT.
     let silent_ms = silence_ms(&stderr, &address);
     assert!(silent_ms < 100.0, "the bridge waited {silent_ms} ms");
     assert!(

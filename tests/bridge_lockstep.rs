@@ -11,10 +11,10 @@
 mod hil_support;
 
 use rsm_config::Config;
-use rsm_hil::simulation::{CycleRecord, Simulation, SimulationRun};
+use rsm_hil::simulation::Simulation;
 use rsm_ipc::{Actuation, ControllerState, Measurement, PlantTruth, Setpoint};
 use rsm_machine::fem::MachineData;
-use rsm_recordings::{RecordedSample, Recording, read_recording};
+use rsm_recordings::{Recording, read_recording};
 
 /// Cycles of paper-157: nine segments of 0.25 s at 4 kHz.
 const CYCLES: usize = 9000;
@@ -53,27 +53,6 @@ fn lockstep_run(dir: &std::path::Path, plant: &str) -> Run {
     Run { recording, summary }
 }
 
-fn stream<T: RecordedSample, const N: usize>(
-    recording: &Recording,
-    bits: impl Fn(&T) -> [u64; N],
-) -> Vec<[u64; N]> {
-    recording.samples::<T>().map(|s| bits(&s)).collect()
-}
-
-fn simulated<const N: usize>(
-    run: &SimulationRun,
-    bits: impl Fn(&CycleRecord) -> [u64; N],
-) -> Vec<[u64; N]> {
-    run.records.iter().map(bits).collect()
-}
-
-fn first_difference<const N: usize>(a: &[[u64; N]], b: &[[u64; N]]) -> Option<usize> {
-    a.iter()
-        .zip(b)
-        .position(|(x, y)| x != y)
-        .or((a.len() != b.len()).then(|| a.len().min(b.len())))
-}
-
 #[test]
 fn lockstep_over_udp_is_bit_identical_to_the_emulator_run_and_to_simulate() {
     let dir = hil_support::scratch_dir("bridge-lockstep");
@@ -97,9 +76,9 @@ fn lockstep_over_udp_is_bit_identical_to_the_emulator_run_and_to_simulate() {
 
     macro_rules! compare {
         ($t:ty, $field:ident) => {{
-            let s = simulated(&sim, |r| r.$field.value_bits());
+            let s = hil_support::simulated_bits(&sim, |r| r.$field.value_bits());
             for (plant, run) in &runs {
-                let a = stream::<$t, _>(&run.recording, <$t>::value_bits);
+                let a = hil_support::stream_bits::<$t, _>(&run.recording, <$t>::value_bits);
                 assert_eq!(
                     a.len(),
                     CYCLES,
@@ -107,7 +86,7 @@ fn lockstep_over_udp_is_bit_identical_to_the_emulator_run_and_to_simulate() {
                     stringify!($t)
                 );
                 assert_eq!(
-                    first_difference(&a, &s),
+                    hil_support::first_difference(&a, &s),
                     None,
                     "{} with --plant {plant} differs from simulate at that cycle",
                     stringify!($t)

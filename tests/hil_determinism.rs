@@ -9,10 +9,10 @@
 mod hil_support;
 
 use rsm_config::Config;
-use rsm_hil::simulation::{CycleRecord, MetricsSettings, Simulation, SimulationRun};
+use rsm_hil::simulation::{MetricsSettings, Simulation};
 use rsm_ipc::{Actuation, ControllerState, Measurement, PlantTruth, Setpoint};
 use rsm_machine::fem::MachineData;
-use rsm_recordings::{RecordedSample, Recording, read_recording};
+use rsm_recordings::{Recording, read_recording};
 
 /// Cycles of paper-157: nine segments of 0.25 s at 4 kHz.
 const CYCLES: usize = 9000;
@@ -47,30 +47,6 @@ fn lockstep_run(dir: &std::path::Path, name: &str) -> Run {
     Run { recording, summary }
 }
 
-/// The `value_bits` of every sample of stream `T`, in recorded order.
-fn stream<T: RecordedSample, const N: usize>(
-    recording: &Recording,
-    bits: impl Fn(&T) -> [u64; N],
-) -> Vec<[u64; N]> {
-    recording.samples::<T>().map(|s| bits(&s)).collect()
-}
-
-/// `stream` of the in-process records.
-fn simulated<const N: usize>(
-    run: &SimulationRun,
-    bits: impl Fn(&CycleRecord) -> [u64; N],
-) -> Vec<[u64; N]> {
-    run.records.iter().map(bits).collect()
-}
-
-/// The first cycle where `a` and `b` differ.
-fn first_difference<const N: usize>(a: &[[u64; N]], b: &[[u64; N]]) -> Option<usize> {
-    a.iter()
-        .zip(b)
-        .position(|(x, y)| x != y)
-        .or((a.len() != b.len()).then(|| a.len().min(b.len())))
-}
-
 #[test]
 fn lockstep_runs_of_the_whole_scenario_are_bit_identical_to_each_other_and_to_simulate() {
     let dir = hil_support::scratch_dir("determinism");
@@ -92,18 +68,18 @@ fn lockstep_runs_of_the_whole_scenario_are_bit_identical_to_each_other_and_to_si
 
     macro_rules! compare {
         ($t:ty, $field:ident) => {{
-            let a = stream::<$t, _>(&first.recording, <$t>::value_bits);
-            let b = stream::<$t, _>(&second.recording, <$t>::value_bits);
-            let s = simulated(&run, |r| r.$field.value_bits());
+            let a = hil_support::stream_bits::<$t, _>(&first.recording, <$t>::value_bits);
+            let b = hil_support::stream_bits::<$t, _>(&second.recording, <$t>::value_bits);
+            let s = hil_support::simulated_bits(&run, |r| r.$field.value_bits());
             assert_eq!(a.len(), CYCLES, "{} samples", stringify!($t));
             assert_eq!(
-                first_difference(&a, &b),
+                hil_support::first_difference(&a, &b),
                 None,
                 "{} streams differ between two lockstep runs at that cycle",
                 stringify!($t)
             );
             assert_eq!(
-                first_difference(&a, &s),
+                hil_support::first_difference(&a, &s),
                 None,
                 "{} of the HIL run differs from simulate at that cycle",
                 stringify!($t)
@@ -128,7 +104,8 @@ fn lockstep_runs_of_the_whole_scenario_are_bit_identical_to_each_other_and_to_si
     }
     eprintln!("9000 cycles bit-identical; RMS current error {rms:.6} A");
     // The run is not trivial: the voltage changes and every torque step is taken.
-    let actuations = stream::<Actuation, _>(&first.recording, Actuation::value_bits);
+    let actuations =
+        hil_support::stream_bits::<Actuation, _>(&first.recording, Actuation::value_bits);
     assert!(actuations.iter().any(|a| a[1] != actuations[0][1]));
     assert!(run.records.iter().any(|r| r.truth.torque_rsm_nm < -50.0));
 }

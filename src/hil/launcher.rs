@@ -564,6 +564,12 @@ fn launch_with(
             ProcessKind::Peer => {}
         }
     }
+    // A bridge has no clock of its own: the overruns are the local endpoint's.
+    if let (Some(report), Some(line)) = (plant_report.as_mut(), endpoint_report.as_deref())
+        && let Ok(endpoint) = serde_json::from_str::<crate::hil::endpoint::EndpointReport>(line)
+    {
+        report.overruns = endpoint.plant.overruns;
+    }
     let recording_bytes = options
         .recording
         .as_ref()

@@ -178,3 +178,27 @@ pub fn start_long_run(name: &str) -> LongRun {
         recorder,
     }
 }
+
+/// The `value_bits` of every sample of stream `T` of `recording`, in recorded order.
+pub fn stream_bits<T: rsm_recordings::RecordedSample, const N: usize>(
+    recording: &rsm_recordings::Recording,
+    bits: impl Fn(&T) -> [u64; N],
+) -> Vec<[u64; N]> {
+    recording.samples::<T>().map(|s| bits(&s)).collect()
+}
+
+/// [`stream_bits`] of the in-process records of `simulate`.
+pub fn simulated_bits<const N: usize>(
+    run: &rsm_hil::simulation::SimulationRun,
+    bits: impl Fn(&rsm_hil::simulation::CycleRecord) -> [u64; N],
+) -> Vec<[u64; N]> {
+    run.records.iter().map(bits).collect()
+}
+
+/// The first cycle where `a` and `b` differ (or where the shorter one ends).
+pub fn first_difference<const N: usize>(a: &[[u64; N]], b: &[[u64; N]]) -> Option<usize> {
+    a.iter()
+        .zip(b)
+        .position(|(x, y)| x != y)
+        .or((a.len() != b.len()).then(|| a.len().min(b.len())))
+}
