@@ -8,9 +8,9 @@
 # start of the run. Like scripts/bench-realtime.sh it raises run.max_consecutive_misses so a
 # host stall is counted, not stopped at.
 #
-#   scripts/bench-bridge.sh              # 2 runs of 60 s, the default wait strategy (event)
+#   scripts/bench-bridge.sh              # 2 runs of 60 s, the default wait strategy (yield)
 #   DURATION=10 ROUNDS=3 scripts/bench-bridge.sh
-#   STRATEGY=spin scripts/bench-bridge.sh   # run.controller_wait.strategy for both
+#   STRATEGY=spin scripts/bench-bridge.sh   # run.wait.realtime for both
 set -euo pipefail
 cd "$(dirname "$0")/.."
 duration="${DURATION:-60}"
@@ -22,8 +22,8 @@ trap 'rm -rf "$scratch"' EXIT
 config="$scratch/config.toml"
 "$bin" config check config/default.toml |
   sed -e "s/^max_consecutive_misses = .*/max_consecutive_misses = 1000000/" \
-      -e "s/^strategy = .*/strategy = \"${STRATEGY:-event}\"/" >"$config"
-echo "CPU: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), $(nproc) CPUs; wait strategy ${STRATEGY:-event}"
+      -e "s/^realtime = .*/realtime = \"${STRATEGY:-yield}\"/" >"$config"
+echo "CPU: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), $(nproc) CPUs; wait strategy ${STRATEGY:-yield}"
 echo "| plant side | cycles | misses per 100k | turnaround p50 us | p99 | p99.9 | max | wire in p50 / p99 us | wire out p50 / p99 us | load avg |"
 echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
 for round in $(seq "$rounds"); do

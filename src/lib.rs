@@ -8,8 +8,10 @@
 //! - [`replay`]: reading recordings with their damage reported, re-running a controller
 //!   against recorded inputs, republishing recorded inputs over iceoryx2.
 //! - [`report`]: the paper's figures (PNG) and the summary of a recording.
+//! - [`sweep`]: campaigns of simulations: sweep plans, trial runs, their report.
 
 pub mod hil;
 pub mod replay;
 pub mod report;
 pub mod simulation;
+pub mod sweep;

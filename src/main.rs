@@ -78,6 +78,9 @@ enum Command {
     /// deadline misses, turnaround p50/p99/p99.9/max with its breakdown, the tracking error
     /// and the recording. Exits non-zero naming the process if one of them fails.
     Run(commands::run::RunArgs),
+    /// Campaigns: plan a sweep file into trials, run them (one or all, resumable), report.
+    #[command(subcommand)]
+    Sweep(commands::sweep::SweepCommand),
     /// The plant emulator behind the wire: an I/O board stand-in for `run --plant bridge`.
     ///
     /// Listens on a UDP address for a bridge's HELLO (wire protocol v1,
@@ -110,6 +113,7 @@ fn main() -> ExitCode {
         Command::Run(args) => commands::run::run(args),
         Command::Replay(args) => commands::replay::run(args),
         Command::Report(args) => commands::report::run(args),
+        Command::Sweep(command) => commands::sweep::run(command),
         Command::IoEndpoint(args) => return commands::io_endpoint::run(args),
         Command::Impair(args) => return commands::impair(args),
     };

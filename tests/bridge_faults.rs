@@ -212,7 +212,7 @@ fn killing_a_remote_endpoint_stops_the_bridge_within_100_ms_naming_it() {
 
 #[test]
 fn a_stalled_board_stops_the_bridge_after_its_silence_periods() {
-    // `bridge --silence-periods` default: 200 periods = 50 ms at 4 kHz.
+    // `run.bridge.silence_periods` default: 200 periods = 50 ms at 4 kHz.
     const SILENCE_MS: f64 = 50.0;
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let (_dir, address, mut endpoint, launcher, record) = remote_bridge_run("stall-endpoint");

@@ -107,6 +107,9 @@ fn fifo_locked_memory_and_cpu_sets_reach_the_processes() {
     config.run.realtime.mlockall = true;
     config.run.realtime.plant_cpus = plant_cpus.clone();
     config.run.realtime.controller_cpus = controller_cpus.clone();
+    // A polling wait (yield, spin) under SCHED_FIFO runs into the kernel's real-time
+    // throttling (95 % per second): the blocking futex wait is the one to use with it.
+    config.run.wait.realtime = rsm_config::WaitStrategy::Futex;
     let config_path = dir.join("config.toml");
     std::fs::write(&config_path, config.to_toml_string().expect("toml")).expect("config file");
     let record = dir.join("run.mcap");
@@ -187,7 +190,13 @@ fn fifo_locked_memory_and_cpu_sets_reach_the_processes() {
     match recorder_seen {
         Some(recorder) => {
             assert_eq!(recorder.policy, 0, "recorder {recorder:?}");
-            assert_eq!(recorder.cpus, allowed, "recorder {recorder:?}");
+            // Its list is empty: the shared-CPU placement gives it every allowed CPU but
+            // the highest (plant and controller's), on a machine with at least 2.
+            let expected = match allowed.split_last() {
+                Some((_, others)) if !others.is_empty() => others.to_vec(),
+                _ => allowed.clone(),
+            };
+            assert_eq!(recorder.cpus, expected, "recorder {recorder:?}");
         }
         None => {
             assert!(

@@ -189,6 +189,7 @@ fn bench_controller_json() -> TestResult {
             "clock_ns",
             "controller",
             "cycles",
+            "loop_s",
             "qp_iterations",
             "scenario",
             "shooting_intervals",

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::check::Checker;
 use crate::controller::{ControllerConfig, ControllerKind};
 use crate::error::{ConfigError, Problem};
+use crate::overrides::Override;
 use crate::parse::{parse_toml, read_text};
 use crate::plant::PlantConfig;
 use crate::run::{RecordingConfig, RunConfig};
@@ -47,6 +48,10 @@ pub struct Config {
     pub run: RunConfig,
     /// `[recording]`.
     pub recording: RecordingConfig,
+    /// The `scenario.KEY` overrides [`Config::load_scenario`] applies (not a key of the
+    /// file; not written by [`Config::to_toml_string`]).
+    #[serde(skip)]
+    pub(crate) scenario_overrides: Vec<Override>,
 }
 
 impl Config {
@@ -64,8 +69,16 @@ impl Config {
 
     /// As [`Config::load`] for `text`, the contents of the file `path`.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let mut config: Self = parse_toml(path, text)?;
+        let config: Self = parse_toml(path, text)?;
+        config.finish(path)
+    }
+
+    /// Resolves the paths of a configuration just deserialised from the file `path` and
+    /// validates it.
+    pub(crate) fn finish(self, path: &Path) -> Result<Self, ConfigError> {
+        let mut config = self;
         config.file = path.to_path_buf();
+        config.run.migrate();
         let base_dir = std::path::absolute(path)
             .map_err(|reason| ConfigError::Read {
                 path: path.to_path_buf(),
@@ -103,9 +116,14 @@ impl Config {
         checker.into_problems()
     }
 
-    /// Loads the scenario `run.scenario` (a name in `run.scenarios_directory` or a path).
+    /// Loads the scenario `run.scenario` (a name in `run.scenarios_directory` or a path),
+    /// with the `scenario.KEY` overrides of [`Config::load_with_overrides`] applied.
     pub fn load_scenario(&self) -> Result<Scenario, ConfigError> {
-        Scenario::load_by_name_or_path(&self.run.scenario, &self.run.scenarios_directory)
+        Scenario::load_by_name_or_path_with_overrides(
+            &self.run.scenario,
+            &self.run.scenarios_directory,
+            &self.scenario_overrides,
+        )
     }
 
     /// The configuration as TOML, every value included (defaults filled in, paths resolved).

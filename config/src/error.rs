@@ -47,6 +47,39 @@ impl fmt::Display for Location {
     }
 }
 
+/// What kind of problem a [`SetProblem`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SetProblemKind {
+    /// Not `KEY=VALUE`, a bad key or a value that is not TOML.
+    Malformed,
+    /// A key the schema does not have, or a value of the wrong type.
+    Schema,
+    /// A value out of its range or inconsistent with another.
+    Range,
+}
+
+/// One problem of a configuration or scenario with `--set` overrides.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SetProblem {
+    /// The `KEY=VALUE` setting that caused it, `None` for a problem of the file's own keys.
+    pub setting: Option<String>,
+    /// Full dotted key (`scenario.KEY` for a scenario key).
+    pub key: String,
+    /// The reason (for a file's problem: the whole message with the file's name).
+    pub message: String,
+    /// Malformed, schema or range.
+    pub kind: SetProblemKind,
+}
+
+impl fmt::Display for SetProblem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.setting {
+            Some(setting) => write!(f, "--set {setting}: {}", self.message),
+            None => f.write_str(&self.message),
+        }
+    }
+}
+
 /// Loading a configuration or scenario file failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -88,6 +121,13 @@ pub enum ConfigError {
         path: PathBuf,
         /// Every problem found (at least one).
         problems: Vec<Problem>,
+    },
+    /// A configuration or scenario with `--set` overrides has problems, at least one of
+    /// them at a key an override set: `--set KEY=VALUE: reason`, one line each.
+    #[error("{}", problems.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n"))]
+    Set {
+        /// Every problem found (at least one).
+        problems: Vec<SetProblem>,
     },
     /// A scenario named by name was not found in the scenario directory.
     #[error("scenario `{name}` not found: {}: cannot read file: {reason}", path.display())]

@@ -6,6 +6,9 @@
 //! - [`ConfigError`]: every message names the file, the full dotted key and the reason,
 //!   e.g. `config/x.toml: plant.dc_link.capacitance_f = 0: must be > 0`.
 //!
+//! - [`Override`] ([`Config::load_with_overrides`]): `--set KEY=VALUE` overrides of the
+//!   configuration's and the scenario's keys, checked as the file is.
+//!
 //! Unknown keys, wrong types, NaN or infinite values and out-of-range values are errors.
 //! Enumerations are lowercase strings. Every key may be left out; it then takes its
 //! default (the value in `config/default.toml`).
@@ -14,6 +17,7 @@ mod check;
 mod config;
 pub mod controller;
 mod error;
+mod overrides;
 mod parse;
 pub mod plant;
 pub mod run;
@@ -24,13 +28,14 @@ pub use controller::{
     ControllerConfig, ControllerKind, EkfConfig, ModelConfig, NmpcConfig, PiConfig,
     ReferencesConfig, TerminalCost,
 };
-pub use error::{ConfigError, Location, Problem};
+pub use error::{ConfigError, Location, Problem, SetProblem, SetProblemKind};
+pub use overrides::{Override, SCENARIO_PREFIX, toml_text};
 pub use plant::{
     DcLinkConfig, FluxInterpolation, Integrator, LoadMachineConfig, PlantConfig, SensorsConfig,
     ShaftConfig, StartConfig, StartMode, VsiModel,
 };
 pub use run::{
-    ControllerWaitConfig, MissPolicy, RealtimeConfig, RecordingConfig, RunConfig, RunMode,
-    WaitStrategy,
+    BridgeConfig, LegacyControllerWait, MissPolicy, Placement, RealtimeConfig, RecordingConfig,
+    RunConfig, RunMode, WaitConfig, WaitStrategy,
 };
 pub use scenario::Scenario;

@@ -32,8 +32,12 @@ pub enum Integrator {
     /// Bogacki-Shampine, third order, three stages per step: Simulink's fixed-step `ode3`,
     /// the authors' solver (authors-simulation §1.1).
     BogackiShampine,
-    /// Classical Runge-Kutta, fourth order, four stages per step (for verification).
+    /// Classical Runge-Kutta, fourth order, four stages per step (for verification: the
+    /// fine reference of the accuracy tests).
     Rk4,
+    /// Dormand-Prince 5(4), fifth order, six stages per step (Simulink's fixed-step
+    /// `ode5`).
+    DormandPrince5,
 }
 
 /// Initial state of the test bench.
@@ -55,9 +59,17 @@ pub struct PlantConfig {
     /// Flux-map interpolation. Default `bilinear` (as the authors).
     pub flux_interpolation: FluxInterpolation,
     /// Fixed integration step in s, in (0, 1e-3]; must divide the PWM period 1/`run.rate_hz`
-    /// into a whole number of steps. Default 1e-5 (authors: h = 10 us, 25 steps per period).
+    /// into a whole number of steps, or be at least the period (one step per period). The
+    /// plant splits every interval of constant inverter state into equal steps of at most
+    /// this (the switching model's switching instants stay exact). Default 250e-6 (one step
+    /// per 250 us period): with `dormand_prince5` the cheapest choice that keeps the average
+    /// model within 1 mA (phase currents) and 0.01 N*m of classical RK4 at 1 us over
+    /// paper-157 from standstill (issue 12; measured 0.26 mA, 0.0005 N*m:
+    /// `plant-sim/tests/default_accuracy.rs`). The authors' solver is 1e-5 with
+    /// `bogacki_shampine` (h = 10 us, 25 steps per period, Simulink's ode3).
     pub internal_step_s: f64,
-    /// Integrator of the fixed step. Default `bogacki_shampine` (as the authors: ode3).
+    /// Integrator of the fixed step. Default `dormand_prince5` (see `internal_step_s`); the
+    /// authors' is `bogacki_shampine` (ode3) at 1e-5.
     pub integrator: Integrator,
     /// Inverter dead time in s, in [0, 1e-4] and below half the PWM period. Default 0 (authors: none).
     pub dead_time_s: f64,
@@ -82,8 +94,8 @@ impl Default for PlantConfig {
         Self {
             vsi: VsiModel::Average,
             flux_interpolation: FluxInterpolation::Bilinear,
-            internal_step_s: 1e-5,
-            integrator: Integrator::BogackiShampine,
+            internal_step_s: 250e-6,
+            integrator: Integrator::DormandPrince5,
             dead_time_s: 0.0,
             energy_meters: false,
             dc_link: DcLinkConfig::default(),
@@ -256,15 +268,17 @@ impl PlantConfig {
         s.non_negative("dead_time_s", self.dead_time_s, 1e-4);
         if pwm_period_s.is_finite() && pwm_period_s > 0.0 {
             let steps = pwm_period_s / self.internal_step_s;
+            // A step of at least the period is one step per period.
             if self.internal_step_s > 0.0
                 && self.internal_step_s.is_finite()
-                && (steps.round() < 1.0 || (steps - steps.round()).abs() > 1e-6 * steps)
+                && steps >= 1.0 - 1e-6
+                && (steps - steps.round()).abs() > 1e-6 * steps
             {
                 s.problem(
                     "internal_step_s",
                     self.internal_step_s,
                     format!(
-                        "must divide the PWM period 1/run.rate_hz = {pwm_period_s} s into a whole number of steps"
+                        "must divide the PWM period 1/run.rate_hz = {pwm_period_s} s into a whole number of steps (or be at least the period)"
                     ),
                 );
             }

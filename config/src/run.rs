@@ -28,16 +28,34 @@ pub enum MissPolicy {
     Zero,
 }
 
-/// How the controller waits for the next measurement.
+/// How plant and controller wait for each other's samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum WaitStrategy {
-    /// Busy-poll (lowest latency, one CPU fully used).
-    Spin,
-    /// Block on an event notification (frees the CPU, wake-up latency of tens of us).
+    /// Poll and `sched_yield` between polls: the hand-off between plant and controller
+    /// placed on one CPU (`run.realtime.placement = "shared_cpu"`), about 1.3 us.
+    Yield,
+    /// Poll for `futex_spin_s`, then sleep on a futex in shared memory (frees the CPU;
+    /// 1.8 us hand-off on one CPU, 10-20 us across CPUs).
+    Futex,
+    /// Block on iceoryx2's event (unix datagram socket; frees the CPU, tens of us).
     Event,
-    /// Sleep until `spin_margin_s` before the expected sample, then busy-poll.
+    /// Busy-poll (lowest latency on a CPU of its own, which it uses fully).
+    Spin,
+    /// Realtime only: sleep until `spin_margin_s` before the expected sample, then busy-poll.
     SleepSpin,
+}
+
+/// Where the processes of a run are placed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Placement {
+    /// Plant (or bridge) and controller share the highest CPU the run may use, the
+    /// recorder and the other tools get the remaining ones; only on a machine (or
+    /// affinity mask) with at least 2 CPUs, and only for processes whose CPU list is empty.
+    SharedCpu,
+    /// No pinning beyond the CPU lists.
+    None,
 }
 
 /// `[run]`.
@@ -63,10 +81,33 @@ pub struct RunConfig {
     /// After this many consecutive misses the plant goes to the safe state (zero voltage,
     /// load torque off) and the run stops with an error; in 1..=1000000. Default 10.
     pub max_consecutive_misses: u64,
-    /// `[run.controller_wait]`.
-    pub controller_wait: ControllerWaitConfig,
+    /// `[run.wait]`.
+    pub wait: WaitConfig,
     /// `[run.realtime]`.
     pub realtime: RealtimeConfig,
+    /// `[run.bridge]`.
+    pub bridge: BridgeConfig,
+    /// `[run.controller_wait]` of configurations written before `[run.wait]` existed (the
+    /// recordings of earlier versions store them): read, never written; see
+    /// [`RunConfig::migrate`].
+    #[serde(default, skip_serializing)]
+    pub controller_wait: Option<LegacyControllerWait>,
+}
+
+/// `[run.controller_wait]` of earlier versions: `strategy` (spin, event, sleep_spin) and
+/// `spin_margin_s` of realtime runs; lockstep always waited by the event.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LegacyControllerWait {
+    /// The realtime strategy.
+    pub strategy: WaitStrategy,
+    /// The sleep-then-spin margin in s.
+    #[serde(default = "legacy_spin_margin_s")]
+    pub spin_margin_s: f64,
+}
+
+fn legacy_spin_margin_s() -> f64 {
+    100e-6
 }
 
 impl Default for RunConfig {
@@ -79,45 +120,78 @@ impl Default for RunConfig {
             deadline_budget_s: 250e-6,
             miss_policy: MissPolicy::Hold,
             max_consecutive_misses: 10,
-            controller_wait: ControllerWaitConfig::default(),
+            wait: WaitConfig::default(),
             realtime: RealtimeConfig::default(),
+            bridge: BridgeConfig::default(),
+            controller_wait: None,
         }
     }
 }
 
 impl RunConfig {
+    /// Moves a `[run.controller_wait]` of an earlier version into `[run.wait]`: its
+    /// strategy becomes `realtime`, `lockstep` becomes `event` (what those versions did).
+    pub(crate) fn migrate(&mut self) {
+        if let Some(legacy) = self.controller_wait.take() {
+            self.wait.realtime = legacy.strategy;
+            self.wait.spin_margin_s = legacy.spin_margin_s;
+            self.wait.lockstep = WaitStrategy::Event;
+        }
+    }
+
     /// The control and PWM period T_s = 1/`rate_hz` in s.
     pub fn period_s(&self) -> f64 {
         1.0 / self.rate_hz
     }
 }
 
-/// `[run.controller_wait]`.
+/// `[run.wait]`: how plant (or bridge) and controller wait for each other.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct ControllerWaitConfig {
-    /// `spin`, `event` (default: fewest deadline misses measured without SCHED_FIFO on
-    /// a 2-vCPU machine, see the README) or `sleep_spin`.
-    pub strategy: WaitStrategy,
+pub struct WaitConfig {
+    /// Strategy in realtime runs. Default `yield` (with the shared-CPU placement: the
+    /// lowest turnaround and fewest misses measured without SCHED_FIFO on a 2-vCPU VM,
+    /// README "Wait strategies").
+    pub realtime: WaitStrategy,
+    /// Strategy in lockstep runs (`sleep_spin` is not available: lockstep has no expected
+    /// instant). Default `yield`.
+    pub lockstep: WaitStrategy,
     /// For `sleep_spin`: how long before the expected sample the controller stops
     /// sleeping, in s, in [0, 1/rate_hz). Default 100e-6.
     pub spin_margin_s: f64,
+    /// For `futex`: how long to poll before sleeping, in s, in [0, 1/rate_hz). Default 0
+    /// (with plant and controller on one CPU, polling only delays the other side).
+    pub futex_spin_s: f64,
 }
 
-impl Default for ControllerWaitConfig {
+impl Default for WaitConfig {
     fn default() -> Self {
         Self {
-            strategy: WaitStrategy::Event,
+            realtime: WaitStrategy::Yield,
+            lockstep: WaitStrategy::Yield,
             spin_margin_s: 100e-6,
+            futex_spin_s: 0.0,
+        }
+    }
+}
+
+impl WaitConfig {
+    /// The strategy of `mode`.
+    pub fn strategy(&self, mode: RunMode) -> WaitStrategy {
+        match mode {
+            RunMode::Realtime => self.realtime,
+            RunMode::Lockstep => self.lockstep,
         }
     }
 }
 
 /// `[run.realtime]`: operating-system real-time options; each one that the system does
 /// not permit is skipped with a warning.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RealtimeConfig {
+    /// `shared_cpu` (default) or `none`; see [`Placement`].
+    pub placement: Placement,
     /// SCHED_FIFO priority of the plant and the controller, in 0..=99; 0 = normal
     /// scheduling (default). The recorder always runs with normal scheduling.
     pub sched_fifo_priority: u64,
@@ -129,6 +203,45 @@ pub struct RealtimeConfig {
     pub controller_cpus: Vec<usize>,
     /// CPUs the recorder may run on; as `plant_cpus`.
     pub recorder_cpus: Vec<usize>,
+}
+
+impl Default for RealtimeConfig {
+    fn default() -> Self {
+        Self {
+            placement: Placement::SharedCpu,
+            sched_fifo_priority: 0,
+            mlockall: false,
+            plant_cpus: Vec::new(),
+            controller_cpus: Vec::new(),
+            recorder_cpus: Vec::new(),
+        }
+    }
+}
+
+/// `[run.bridge]`: the I/O bridge's limits (`rsm-hil run --plant bridge`; wire protocol
+/// v1, docs/wire-protocol.md).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BridgeConfig {
+    /// Periods without a frame from the board after which the bridge gives it up and the
+    /// run stops naming its address (realtime; lockstep waits 5 s), in 1..=1000000.
+    /// Default 200 (50 ms at 4 kHz: above the host stalls of a shared 2-vCPU VM, up to
+    /// about 15 ms, and within the 100 ms in which a dead board must be named).
+    pub silence_periods: u64,
+    /// The board's watchdog, sent in the HELLO: periods without a valid frame from the
+    /// host after which the board enters its safe state, in 1..=1000000. Default 400
+    /// (100 ms at 4 kHz; a dead host is caught earlier by `run.max_consecutive_misses`,
+    /// the watchdog covers a host that sends nothing at all).
+    pub watchdog_periods: u64,
+}
+
+impl Default for BridgeConfig {
+    fn default() -> Self {
+        Self {
+            silence_periods: 200,
+            watchdog_periods: 400,
+        }
+    }
 }
 
 /// `[recording]`.
@@ -179,15 +292,35 @@ impl RunConfig {
             1,
             1_000_000,
         );
-        let mut s = checker.section("run.controller_wait");
-        s.non_negative("spin_margin_s", self.controller_wait.spin_margin_s, 1.0);
-        if period_known && self.controller_wait.spin_margin_s >= period_s {
+        let mut s = checker.section("run.wait");
+        for (name, value) in [
+            ("spin_margin_s", self.wait.spin_margin_s),
+            ("futex_spin_s", self.wait.futex_spin_s),
+        ] {
+            s.non_negative(name, value, 1.0);
+            if period_known && value >= period_s {
+                s.problem(
+                    name,
+                    value,
+                    format!("must be < the period 1/run.rate_hz = {period_s} s"),
+                );
+            }
+        }
+        if self.wait.lockstep == WaitStrategy::SleepSpin {
             s.problem(
-                "spin_margin_s",
-                self.controller_wait.spin_margin_s,
-                format!("must be < the period 1/run.rate_hz = {period_s} s"),
+                "lockstep",
+                "\"sleep_spin\"",
+                "is not available in lockstep (no expected instant): use yield, futex, event or spin",
             );
         }
+        let mut s = checker.section("run.bridge");
+        s.int_range("silence_periods", self.bridge.silence_periods, 1, 1_000_000);
+        s.int_range(
+            "watchdog_periods",
+            self.bridge.watchdog_periods,
+            1,
+            1_000_000,
+        );
         let realtime = &self.realtime;
         let mut s = checker.section("run.realtime");
         s.int_range("sched_fifo_priority", realtime.sched_fifo_priority, 0, 99);

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::check::Checker;
 use crate::error::ConfigError;
+use crate::overrides::Override;
 use crate::parse::{parse_toml, read_text};
 
 /// Times within this fraction of a segment before a segment boundary count as on the
@@ -48,8 +49,22 @@ impl Scenario {
         name_or_path: &str,
         scenarios_dir: &Path,
     ) -> Result<Self, ConfigError> {
+        Self::load_by_name_or_path_with_overrides(name_or_path, scenarios_dir, &[])
+    }
+
+    /// [`Scenario::load_by_name_or_path`] with the `scenario.KEY` overrides of `overrides`
+    /// applied ([`Scenario::from_toml_with_overrides`]).
+    pub fn load_by_name_or_path_with_overrides(
+        name_or_path: &str,
+        scenarios_dir: &Path,
+        overrides: &[Override],
+    ) -> Result<Self, ConfigError> {
+        let load = |path: &Path| {
+            let text = read_text(path)?;
+            Self::from_toml_with_overrides(&text, path, overrides)
+        };
         if is_path(name_or_path) {
-            return Self::load(Path::new(name_or_path));
+            return load(Path::new(name_or_path));
         }
         let path = scenarios_dir.join(format!("{name_or_path}.toml"));
         if !path.is_file() {
@@ -62,7 +77,7 @@ impl Scenario {
                 reason,
             });
         }
-        Self::load(&path)
+        load(&path)
     }
 
     /// Loads and validates the scenario file `path`.
@@ -74,7 +89,13 @@ impl Scenario {
     /// Parses and validates `text`, the contents of `path` (used in error messages and for
     /// the name).
     pub fn from_toml(text: &str, path: &Path) -> Result<Self, ConfigError> {
-        let mut scenario: Self = parse_toml(path, text)?;
+        let scenario: Self = parse_toml(path, text)?;
+        scenario.finish(path)
+    }
+
+    /// Names a scenario just deserialised from the file `path` and validates it.
+    pub(crate) fn finish(self, path: &Path) -> Result<Self, ConfigError> {
+        let mut scenario = self;
         scenario.name = path
             .file_stem()
             .map(|stem| stem.to_string_lossy().into_owned())

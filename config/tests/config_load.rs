@@ -27,8 +27,11 @@ fn default_toml_has_the_papers_values() {
     let path = dir.write("default.toml", &default_text());
     let config = Config::load(&path).expect("default.toml in a scratch directory");
     assert_eq!(config.plant.vsi, VsiModel::Average);
-    assert_eq!(config.plant.internal_step_s, 1e-5);
-    assert_eq!(config.plant.integrator, Integrator::BogackiShampine);
+    // The plant's default is the cheapest method within 1 mA and 0.01 N*m of a 1 us RK4
+    // over paper-157 (rsm-plant tests/default_accuracy.rs); the authors' 10 us ode3
+    // (Bogacki-Shampine) stays selectable.
+    assert_eq!(config.plant.internal_step_s, 250e-6);
+    assert_eq!(config.plant.integrator, Integrator::DormandPrince5);
     assert!(config.plant.dc_link.ideal);
     assert_eq!(config.plant.dc_link.supply_voltage_v, 556.0);
     assert_eq!(config.plant.load_machine.speed_kp_a_s_per_rad, 1.54);

@@ -23,8 +23,10 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 pub mod clock;
+pub mod doorbell;
 pub mod fixtures;
 pub mod names;
+pub mod progress;
 pub mod realtime;
 pub mod services;
 pub mod stats;
@@ -34,7 +36,7 @@ pub use clock::{PeriodicClock, Tick, monotonic_now_ns};
 pub use names::{RunId, ServiceNames, Stream, StreamSample};
 pub use services::{IpcNode, Latest, Listener, Notifier, Publisher, Subscriber, SubscriberRole};
 pub use stats::{LatencyHistogram, LatencySummary};
-pub use wait::{WaitStrategy, Waiter};
+pub use wait::{WaitStrategy, Waiter, Wake};
 
 /// A versioned type name. It is the iceoryx2 type name of the sample's services (so a
 /// process built with another layout cannot connect) and the `type_name` of the sample's

@@ -1,5 +1,5 @@
 //! The real-time operations allocate nothing once the ports are connected: receive, every
-//! wait strategy, notify/listen, the periodic clock and the latency histogram. The counting
+//! wait strategy (spin, event, yield, futex, sleep-then-spin), wake/listen, the periodic clock and the latency histogram. The counting
 //! global allocator of `rsm-alloc-counter` (installed for this test binary) counts the
 //! allocations of the measuring thread and records a backtrace of the first one, so a
 //! failure says where it happened.
@@ -18,7 +18,7 @@ use rsm_ipc::names::EventDirection;
 use rsm_ipc::services::SubscriberRole;
 use rsm_ipc::{
     Actuation, IpcNode, LatencyHistogram, Measurement, PeriodicClock, RunId, ServiceNames,
-    WaitStrategy, Waiter, monotonic_now_ns,
+    WaitStrategy, Waiter, Wake, monotonic_now_ns,
 };
 
 #[global_allocator]
@@ -64,8 +64,24 @@ impl PublishAllocations {
     }
 }
 
+/// Spin, event and sleep-then-spin (a run's services take at most four subscribers: three
+/// waiters and the recorder).
 #[test]
 fn real_time_operations_do_not_allocate() -> Result<(), Box<dyn Error>> {
+    real_time_operations_with(&[
+        WaitStrategy::Spin,
+        WaitStrategy::Event,
+        WaitStrategy::SleepThenSpin { margin_ns: 0 },
+    ])
+}
+
+/// Yield and futex (the doorbell's ring and sleep).
+#[test]
+fn yield_and_futex_waits_do_not_allocate() -> Result<(), Box<dyn Error>> {
+    real_time_operations_with(&[WaitStrategy::Yield, WaitStrategy::Futex { spin_ns: 0 }])
+}
+
+fn real_time_operations_with(strategies: &[WaitStrategy]) -> Result<(), Box<dyn Error>> {
     const CYCLES: u64 = 3_000;
     let names = ServiceNames::new(RunId::unique());
     let plant = IpcNode::new("plant", names.clone())?;
@@ -73,12 +89,12 @@ fn real_time_operations_do_not_allocate() -> Result<(), Box<dyn Error>> {
     let recorder = IpcNode::new("recorder", names)?;
 
     let measurement_out = plant.publisher::<Measurement>()?;
-    let notify_measurement = plant.notifier(EventDirection::PlantToController)?;
+    let notify_measurement = Wake::both(&plant, EventDirection::PlantToController)?;
     let actuation_in = plant.subscriber::<Actuation>(SubscriberRole::RealTime)?;
-    let spin = Waiter::<Measurement>::new(&controller, WaitStrategy::Spin)?;
-    let event = Waiter::<Measurement>::new(&controller, WaitStrategy::Event)?;
-    let sleepy =
-        Waiter::<Measurement>::new(&controller, WaitStrategy::SleepThenSpin { margin_ns: 0 })?;
+    let waiters = strategies
+        .iter()
+        .map(|&strategy| Waiter::<Measurement>::new(&controller, strategy))
+        .collect::<Result<Vec<_>, _>>()?;
     let actuation_out = controller.publisher::<Actuation>()?;
     let recorded = recorder.subscriber::<Measurement>(SubscriberRole::Recorder)?;
     let mut clock = PeriodicClock::new(20_000)?;
@@ -87,9 +103,11 @@ fn real_time_operations_do_not_allocate() -> Result<(), Box<dyn Error>> {
     // Connect: the first publish on a new topology sets up the connections.
     measurement_out.publish(&Measurement::fixture(0))?;
     actuation_out.publish(&Actuation::fixture(0))?;
-    notify_measurement.notify()?;
+    notify_measurement.wake()?;
     while recorded.receive()?.is_some() {}
-    let _ = (spin.wait(0, 0)?, event.wait(0, 0)?, sleepy.wait(0, 0)?);
+    for waiter in &waiters {
+        let _ = waiter.wait(0, 0)?;
+    }
     let _ = actuation_in.receive()?;
 
     let mut publishes = PublishAllocations {
@@ -103,13 +121,9 @@ fn real_time_operations_do_not_allocate() -> Result<(), Box<dyn Error>> {
             let tick = clock.wait();
             latencies.record(tick.latency_ns());
             publishes.publish(&measurement_out, &Measurement::fixture(k))?;
-            notify_measurement.notify()?;
+            notify_measurement.wake()?;
             let now = monotonic_now_ns();
-            let waiter = match k % 3 {
-                0 => &spin,
-                1 => &event,
-                _ => &sleepy,
-            };
+            let waiter = &waiters[k as usize % waiters.len()];
             let got = waiter.wait(tick.deadline_ns, now + 1_000_000_000)?;
             assert!(got.is_some_and(|l| l.sample.seq == k), "cycle {k}");
             publishes.publish(&actuation_out, &Actuation::fixture(k))?;

@@ -9,7 +9,7 @@ use rsm_ipc::names::EventDirection;
 use rsm_ipc::services::{RECORDER_BUFFER_SAMPLES, SubscriberRole};
 use rsm_ipc::{
     Actuation, ControllerState, CycleTiming, IpcNode, Measurement, PlantTruth, RunId, ServiceNames,
-    Setpoint, StreamSample, WaitStrategy, Waiter, monotonic_now_ns,
+    Setpoint, StreamSample, WaitStrategy, Waiter, Wake, monotonic_now_ns,
 };
 
 type TestResult = Result<(), Box<dyn Error>>;
@@ -127,14 +127,13 @@ fn wait_strategy_delivers(strategy: WaitStrategy) -> TestResult {
     let producer = std::thread::spawn(move || -> Result<(), String> {
         let node = IpcNode::new("plant", names).map_err(|e| e.to_string())?;
         let publisher = node.publisher::<Measurement>().map_err(|e| e.to_string())?;
-        let notifier = node
-            .notifier(EventDirection::PlantToController)
+        let wake = Wake::new(&node, EventDirection::PlantToController, strategy)
             .map_err(|e| e.to_string())?;
         rsm_ipc::clock::sleep_until_ns(publish_at);
         publisher
             .publish(&Measurement::fixture(42))
             .map_err(|e| e.to_string())?;
-        notifier.notify().map_err(|e| e.to_string())?;
+        wake.wake().map_err(|e| e.to_string())?;
         done_rx.recv().map_err(|e| e.to_string())
     });
     let got = waiter.wait(publish_at, publish_at + 2_000_000_000);
@@ -148,6 +147,13 @@ fn wait_strategy_delivers(strategy: WaitStrategy) -> TestResult {
         "{strategy:?}"
     );
     assert!(received_at >= publish_at);
+    // Woken by the publication, not found at the end of a 2 s sleep: a wake-up bound three
+    // orders of magnitude above the expected tens of us, far below the timeout.
+    assert!(
+        received_at - publish_at < 500_000_000,
+        "{strategy:?}: received {} ms after the publication",
+        (received_at - publish_at) / 1_000_000
+    );
     Ok(())
 }
 
@@ -159,6 +165,23 @@ fn spin_waiting_delivers() -> TestResult {
 #[test]
 fn event_waiting_delivers() -> TestResult {
     wait_strategy_delivers(WaitStrategy::Event)
+}
+
+#[test]
+fn yield_waiting_delivers() -> TestResult {
+    wait_strategy_delivers(WaitStrategy::Yield)
+}
+
+/// The futex waiter sleeps (no spin) 5 ms before the sample: only the doorbell's ring
+/// wakes it before its 2 s timeout.
+#[test]
+fn futex_waiting_delivers() -> TestResult {
+    wait_strategy_delivers(WaitStrategy::Futex { spin_ns: 0 })
+}
+
+#[test]
+fn futex_waiting_with_a_spin_delivers() -> TestResult {
+    wait_strategy_delivers(WaitStrategy::Futex { spin_ns: 50_000 })
 }
 
 #[test]

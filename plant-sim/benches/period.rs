@@ -1,13 +1,15 @@
 //! Benchmark: wall time of one 250 us control period of the plant, average and switching
-//! inverter models, each with both integrators (`plant.integrator`: Bogacki-Shampine, the
-//! default, and RK4), at the paper's 58 N*m operating point at 157 rad/s (load machine,
+//! inverter models, each with several integrators and steps (`plant.integrator`,
+//! `plant.internal_step_s`: the default of `config/default.toml`, the authors' ode3 at
+//! 10 us, RK4 at 10 us and 125 us), at the paper's 58 N*m operating point at 157 rad/s (load machine,
 //! speed loop and torque feed-forward active, ideal DC link, defaults otherwise). Prints
 //! p50/p99/p99.9/max of the plant on the FEM map as it runs in the HIL, then, from a
 //! second run of the same periods with the map wrapped in a counter, the number of
 //! flux-map inverses and other flux-map evaluations per period and how many inverses fell
 //! back to the Newton iteration.
 //!
-//! `cargo bench -p rsm-plant --bench period [-- FILTER...]` (e.g. `-- average bogacki`)
+//! `cargo bench -p rsm-plant --bench period [-- FILTER...]` (e.g. `-- average bogacki`;
+//! the case names are "vsi integrator step", e.g. "average dormandprince5 250us")
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -128,12 +130,13 @@ fn run(config: &Config, machine: &MachineData) {
     let periods = (WARMUP_PERIODS + TIMED_PERIODS) as f64;
     times_us.sort_by(f64::total_cmp);
     println!(
-        "{:?}, {:?}: one 250 us period: p50 {:.2} us, p99 {:.2} us, p99.9 {:.2} us, max {:.2} us \
+        "{:?}, {:?}, h = {} us: one 250 us period: p50 {:.2} us, p99 {:.2} us, p99.9 {:.2} us, max {:.2} us \
          ({TIMED_PERIODS} periods; per period {:.1} flux-map inverses and {:.1} other \
          evaluations, {newton_inverses} inverses in all by Newton; end state torque \
          {:.2} N*m, speed {:.2} rad/s, i = ({:.2}, {:.2}) A)",
         config.plant.vsi,
         config.plant.integrator,
+        config.plant.internal_step_s * 1e6,
         percentile(&times_us, 0.5),
         percentile(&times_us, 0.99),
         percentile(&times_us, 0.999),
@@ -158,12 +161,25 @@ fn main() {
         .collect();
     let (mut config, machine) = common::default_setup();
     config.plant.start.mode = StartMode::AtSpeed;
+    let default = (config.plant.integrator, config.plant.internal_step_s);
+    let mut cases = vec![
+        default,
+        (Integrator::BogackiShampine, 10e-6),
+        (Integrator::Rk4, 10e-6),
+        (Integrator::Rk4, 125e-6),
+        (Integrator::DormandPrince5, 250e-6),
+    ];
+    cases.dedup();
+    if let Some(again) = cases.iter().skip(1).position(|&case| case == default) {
+        cases.remove(again + 1);
+    }
     for vsi in [VsiModel::Average, VsiModel::Switching] {
-        for integrator in [Integrator::BogackiShampine, Integrator::Rk4] {
-            let name = format!("{vsi:?} {integrator:?}").to_lowercase();
+        for &(integrator, step_s) in &cases {
+            let name = format!("{vsi:?} {integrator:?} {}us", step_s * 1e6).to_lowercase();
             if filters.iter().all(|f| name.contains(f.as_str())) {
                 config.plant.vsi = vsi;
                 config.plant.integrator = integrator;
+                config.plant.internal_step_s = step_s;
                 run(&config, &machine);
             }
         }

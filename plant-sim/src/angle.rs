@@ -4,7 +4,7 @@
 //! electrical angle. Calling `sin_cos` there would cost more than the rest of the model, so
 //! [`AngleCache`] keeps `cos`/`sin` of a base angle (set by `sin_cos` once per control
 //! period, [`AngleCache::rebase`]) and rotates it by the small offset to another angle with
-//! a Taylor polynomial (remainder below 1e-22 for offsets up to [`MAX_OFFSET_RAD`]).
+//! a Taylor polynomial (remainder below 3e-18 for offsets up to [`MAX_OFFSET_RAD`]).
 //! Within the period the integration steps chain: each step's start angle is the previous
 //! step's rotated by the step's offset ([`AngleCache::begin_step`]), and the stages rotate
 //! the vectors already in the rotor frame at the step's start angle
@@ -14,8 +14,10 @@
 
 use nalgebra::Vector2;
 
-/// Largest offset from the base angle served by the polynomial, in rad.
-pub const MAX_OFFSET_RAD: f64 = 0.1;
+/// Largest offset from the base angle served by the polynomial, in rad (a whole 250 us
+/// period up to 333 rad/s mechanical on the 3-pole-pair PMSM, for steps as long as the
+/// period; the first omitted terms at 0.25 rad are below 5e-20 and 2.4e-18).
+pub const MAX_OFFSET_RAD: f64 = 0.25;
 
 /// Largest offset from the step's start angle served by the short polynomial, in rad
 /// (at 10 us steps: 0.006 rad electrical is 200 rad/s mechanical on the 3-pole-pair PMSM,
@@ -35,7 +37,7 @@ fn tiny_cos_sin(x: f64) -> (f64, f64) {
 }
 
 /// `(cos x, sin x)` for `|x| <= MAX_OFFSET_RAD` by Taylor polynomials (cos to x^12, sin to
-/// x^11; the first omitted terms are below 1e-25 and 2e-23).
+/// x^11; the first omitted terms are below 5e-20 and 2.4e-18 at 0.25 rad).
 #[inline]
 fn small_cos_sin(x: f64) -> (f64, f64) {
     // Horner factors 1/((2k-1) 2k) and 1/(2k (2k+1)) as constants (multiplications, no
@@ -149,8 +151,10 @@ impl AngleCache {
         *self = Self::new(angle_rad);
     }
 
-    /// `(cos, sin)` of `angle_rad`; re-bases when it is farther than [`MAX_OFFSET_RAD`] from
-    /// the base (or not finite).
+    /// `(cos, sin)` of `angle_rad`; moves the base there when it is farther than
+    /// [`MAX_OFFSET_RAD`] from the base (or not finite). The current step's start angle
+    /// and its cos/sin stay as they are (a stage of a long step may land here; the later
+    /// stages of the step still rotate from the step's start).
     #[inline]
     pub fn cos_sin(&mut self, angle_rad: f64) -> (f64, f64) {
         let offset = angle_rad - self.base_rad;
@@ -161,8 +165,11 @@ impl AngleCache {
                 self.sin_base * c + self.cos_base * s,
             )
         } else {
-            self.rebase(angle_rad);
-            (self.cos_base, self.sin_base)
+            let (sin_base, cos_base) = angle_rad.sin_cos();
+            self.base_rad = angle_rad;
+            self.cos_base = cos_base;
+            self.sin_base = sin_base;
+            (cos_base, sin_base)
         }
     }
 
@@ -193,7 +200,7 @@ mod tests {
         let mut cache = AngleCache::new(1.234);
         let mut worst: f64 = 0.0;
         for k in 0..20_000 {
-            // Offsets sweep [-0.1, 0.1] and beyond (forcing re-bases), angles up to ~60 rad.
+            // Offsets sweep [-0.25, 0.25] and beyond (forcing re-bases), angles up to ~60 rad.
             let angle = 1.234 + 0.003 * f64::from(k) * (1.0 + 0.5 * (f64::from(k) * 0.1).sin());
             let (c, s) = cache.cos_sin(angle);
             let (s_ref, c_ref) = angle.sin_cos();
@@ -264,6 +271,29 @@ mod tests {
                 "x = {x}"
             );
         }
+    }
+
+    /// A long step (one step per 250 us period at 180 rad/s on 3 pole pairs: stage offsets
+    /// up to 0.135 rad) whose stage lands beyond [`MAX_OFFSET_RAD`] from the base: the base
+    /// moves, the step's start stays, and the later stages of the step are still exact.
+    #[test]
+    fn a_stage_beyond_the_base_range_keeps_the_step_frame() {
+        let v_ab = Vector2::new(0.6, -0.8);
+        let mut cache = AngleCache::new(0.2);
+        // A step starting 0.2 rad from the base; the inverter's vector in its frame is
+        // formed once, at the start, as in the model.
+        cache.begin_step(0.4);
+        let v_dq_step = cache.rotor_frame_at_step(&v_ab);
+        let mut worst: f64 = 0.0;
+        // The third stage is 0.33 rad from the base (the base moves); the next ones are
+        // near it (and near the start again).
+        for offset in [0.0, 0.03, 0.13, 0.133, 0.06, 0.0, 0.004] {
+            let angle = 0.4 + offset;
+            let v_dq = cache.rotor_frame_in_step(angle, &v_ab, &v_dq_step);
+            let (sin, cos) = angle.sin_cos();
+            worst = worst.max((v_dq - rotate_back(cos, sin, &v_ab)).amax());
+        }
+        assert!(worst < 4.4e-16, "worst deviation {worst}");
     }
 
     #[test]

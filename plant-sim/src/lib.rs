@@ -32,13 +32,15 @@
 //!
 //! # Integration
 //!
-//! An explicit Runge-Kutta method (`plant.integrator`): Bogacki-Shampine, third order, three
-//! stages per step (the default: Simulink's fixed-step `ode3`, the authors' solver), or
-//! classical RK4 (fourth order, four stages, for verification), with a fixed step of at
-//! most `plant.internal_step_s` (default 10 us, the authors' `h`). Every interval of
-//! constant inverter state (a whole period for the average model, each segment between two
-//! switching instants for the switching model) is split into equal steps, so switching
-//! instants are met exactly, without quantisation to the step.
+//! An explicit Runge-Kutta method (`plant.integrator`, one step routine driven by the
+//! method's Butcher tableau): Dormand-Prince 5(4), fifth order, six stages (the default), at a
+//! fixed step of at most `plant.internal_step_s` (default 250 us: one step per period; the
+//! cheapest choice within 1 mA and 0.01 N*m of RK4 at 1 us over paper-157, issue 12,
+//! `tests/default_accuracy.rs`); the authors' solver, Bogacki-Shampine (Simulink's `ode3`)
+//! at 10 us, and classical RK4 stay selectable. Every interval of constant inverter state
+//! (a whole period for the average model, each segment between two switching instants for
+//! the switching model) is split into equal steps, so switching instants are met exactly,
+//! without quantisation to the step.
 
 mod angle;
 pub mod dc_link;

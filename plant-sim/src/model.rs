@@ -33,14 +33,18 @@
 //!
 //! # Integration
 //!
-//! An explicit Runge-Kutta method with a fixed step (`plant.integrator`,
-//! [`Integrator`]): Bogacki-Shampine, third order with three stages per step (the default:
-//! Simulink's fixed-step `ode3`, the authors' solver; stages at `0, h/2, 3h/4`, weights
-//! `2/9, 3/9, 4/9`), or classical RK4, fourth order with four stages (for verification).
-//! An interval of constant input is split into `n` equal steps of at most the configured
-//! step, so switching instants are met exactly. The stages rotate the inverters' vectors
-//! from the step's start angle ([`AngleCache::rotor_frame_in_step`]), form only the
-//! dynamic part of the stage state and leave the quadratures to the final combination.
+//! An explicit Runge-Kutta method with a fixed step (`plant.integrator`, [`Integrator`]),
+//! one step routine driven by the method's Butcher tableau ([`Tableau`]): Dormand-Prince
+//! 5(4), fifth order with six stages (the default, at one step per 250 us period: the
+//! cheapest choice within 1 mA and 0.01 N*m of RK4 at 1 us over paper-157, issue 12),
+//! Bogacki-Shampine, third order with three stages (Simulink's fixed-step `ode3`, the
+//! authors' solver at 10 us; stages at `0, h/2, 3h/4`, weights `2/9, 3/9, 4/9`; bit for bit
+//! the former hand-written step), or classical RK4 (fourth order, four stages, the fine
+//! reference of the accuracy tests). An interval of constant input is split into `n` equal
+//! steps of at most the configured step, so switching instants are met exactly. The stages
+//! rotate the inverters' vectors from the step's start angle
+//! ([`AngleCache::rotor_frame_in_step`]), form only the dynamic part of the stage state and
+//! leave the quadratures to the final combination.
 
 use nalgebra::{SVector, UnitComplex, Vector2};
 use rsm_config::{DcLinkConfig, Integrator};
@@ -165,6 +169,25 @@ struct Rates {
     power: StagePower,
 }
 
+impl Rates {
+    /// All zero (the initial value of a step's stage array).
+    const ZERO: Self = Self {
+        dx: State::from_array_storage(nalgebra::ArrayStorage([[0.0; STATE_LEN]])),
+        i_rsm_dq_a: Vector2::new(0.0, 0.0),
+        dpsi_without_r: Vector2::new(0.0, 0.0),
+        power: StagePower {
+            u_dc_v: 0.0,
+            omega_m_rad_s: 0.0,
+            i_dc_rsm_a: 0.0,
+            i_dc_pmsm_a: 0.0,
+            i_pmsm_dq_a: Vector2::new(0.0, 0.0),
+            torque_rsm_nm: 0.0,
+            torque_pmsm_nm: 0.0,
+            torque_friction_nm: 0.0,
+        },
+    };
+}
+
 /// The quantities of one stage the power flows are formed of, besides the RSM current
 /// ([`Rates::i_rsm_dq_a`]).
 #[derive(Clone, Copy, Debug)]
@@ -180,6 +203,83 @@ struct StagePower {
     torque_pmsm_nm: f64,
     torque_friction_nm: f64,
 }
+
+/// An explicit Runge-Kutta method of `S` stages by its Butcher tableau. The right-hand
+/// side is autonomous over an integration interval (the inputs are constant, time enters
+/// only through the state's angle), so the nodes `c` are not used by the step; they are
+/// kept to check the tableau (`c_i = sum_j a_ij`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Tableau<const S: usize> {
+    /// `a[i][j]`, zero for `j >= i` (explicit).
+    pub a: [[f64; S]; S],
+    /// Weights, as numerators over `b_divisor` (the step is `x + (sum b_i k_i) (h /
+    /// b_divisor)`: small integers keep the authors' `ode3` combination exact).
+    pub b: [f64; S],
+    pub b_divisor: f64,
+    /// Nodes `c_i`.
+    pub c: [f64; S],
+}
+
+/// Bogacki-Shampine, third order, three stages (Simulink's fixed-step `ode3`, the
+/// authors' solver; its embedded second-order fourth stage is not used with a fixed step):
+/// stages at `0, h/2, 3h/4`, weights `2/9, 3/9, 4/9`.
+pub(crate) static BOGACKI_SHAMPINE: Tableau<3> = Tableau {
+    a: [[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.75, 0.0]],
+    b: [2.0, 3.0, 4.0],
+    b_divisor: 9.0,
+    c: [0.0, 0.5, 0.75],
+};
+
+/// Classical Runge-Kutta, fourth order, four stages: `x + h (k1 + 2 k2 + 2 k3 + k4) / 6`.
+pub(crate) static RK4: Tableau<4> = Tableau {
+    a: [
+        [0.0, 0.0, 0.0, 0.0],
+        [0.5, 0.0, 0.0, 0.0],
+        [0.0, 0.5, 0.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0],
+    ],
+    b: [1.0, 2.0, 2.0, 1.0],
+    b_divisor: 6.0,
+    c: [0.0, 0.5, 0.5, 1.0],
+};
+
+/// Dormand-Prince 5(4), the fifth-order solution with a fixed step (Simulink's `ode5`):
+/// six stages (the seventh stage of the pair only serves the error estimate; its weight in
+/// the fifth-order solution is zero).
+pub(crate) static DORMAND_PRINCE5: Tableau<6> = Tableau {
+    a: [
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [1.0 / 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0, 0.0],
+        [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0, 0.0],
+        [
+            19372.0 / 6561.0,
+            -25360.0 / 2187.0,
+            64448.0 / 6561.0,
+            -212.0 / 729.0,
+            0.0,
+            0.0,
+        ],
+        [
+            9017.0 / 3168.0,
+            -355.0 / 33.0,
+            46732.0 / 5247.0,
+            49.0 / 176.0,
+            -5103.0 / 18656.0,
+            0.0,
+        ],
+    ],
+    b: [
+        35.0 / 384.0,
+        0.0,
+        500.0 / 1113.0,
+        125.0 / 192.0,
+        -2187.0 / 6784.0,
+        11.0 / 84.0,
+    ],
+    b_divisor: 1.0,
+    c: [0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0],
+};
 
 /// What the stages of one integration step share: the inverters' vectors (per volt of DC
 /// link) in the rotor frames at the step's start angle.
@@ -224,6 +324,31 @@ pub(crate) struct Model<M> {
     pub out_of_map_count: u64,
     /// Inverse evaluations that did not converge (best iterate used).
     pub inverse_failure_count: u64,
+}
+
+/// `sum_i b_i f(k_i)` over the nonzero weights, from the first on (with a constant tableau
+/// the loop unrolls to the nonzero terms; `psi -= 0` style zero terms are never formed).
+#[inline(always)]
+fn weighted_sum<const S: usize, const N: usize>(
+    k: &[Rates; S],
+    b: &[f64; S],
+    f: impl Fn(&Rates) -> SVector<f64, N>,
+) -> SVector<f64, N> {
+    let mut sum = SVector::<f64, N>::zeros();
+    let mut first = true;
+    for (kj, &bj) in k.iter().zip(b) {
+        if bj == 0.0 {
+            continue;
+        }
+        let term = f(kj) * bj;
+        if first {
+            sum = term;
+            first = false;
+        } else {
+            sum += term;
+        }
+    }
+    sum
 }
 
 /// Rotation by the angle whose cos/sin are given (nalgebra's unit complex number).
@@ -445,21 +570,6 @@ impl<M: FluxModel> Model<M> {
         ])
     }
 
-    /// The dynamic part of the stage state `x0 + a k` for the stage rates `k` (`a` = the
-    /// tableau entry times the step). The flux is formed as `(ψ0 + a w) - (a R_s) i` with
-    /// `w = dψ/dt + R_s i` ([`Rates::dpsi_without_r`]): the same stage value (to
-    /// rounding), with one product and one difference between one stage's current and the
-    /// next stage's flux, the dependency chain through the stages.
-    #[inline(always)]
-    fn stage_state(&self, x0: &Dynamic, k: &Rates, a: f64) -> Dynamic {
-        let mut x = x0 + dynamic(&k.dx) * a;
-        let psi0 = Vector2::new(x0[idx::PSI_D], x0[idx::PSI_Q]);
-        let psi = (psi0 + k.dpsi_without_r * a) - k.i_rsm_dq_a * (a * self.rsm_resistance_ohm);
-        x[idx::PSI_D] = psi.x;
-        x[idx::PSI_Q] = psi.y;
-        x
-    }
-
     /// Starts a step at state `x`: the step's start angles ([`AngleCache::begin_step`], only
     /// for the machines whose inverter is modelled) and the inverters' vectors there.
     #[inline(always)]
@@ -495,45 +605,72 @@ impl<M: FluxModel> Model<M> {
         k1
     }
 
-    /// One Bogacki-Shampine step of length `h` (third order, Simulink's `ode3`): stages at
-    /// `0, h/2, 3h/4`, `x + h (2 k1 + 3 k2 + 4 k3) / 9`. Stage states are formed for the
-    /// dynamic components only (the quadratures' stage values are never read). With
-    /// `METERS` the energy meters advance by the same weights.
+    /// The dynamic part of the stage state `x0 + h sum_{j<stage} a_j k_j` of the stage whose
+    /// tableau row is `row` (zero entries are skipped: with a constant tableau the loop
+    /// unrolls to the nonzero terms). The flux is formed as
+    /// `(ψ0 + sum_j (a_j h) w_j) - sum_j (a_j h R_s) i_j` with `w = dψ/dt + R_s i`
+    /// ([`Rates::dpsi_without_r`]): the same stage value (to rounding), with one product
+    /// and one difference between the previous stage's current and this stage's flux (for
+    /// a row with one entry), the dependency chain through the stages.
     #[inline(always)]
-    fn bogacki_shampine_step<const METERS: bool>(&mut self, x: &mut State, h: f64, drive: &Drive) {
-        let frame = self.begin_step(x, drive);
-        let x0 = dynamic(x);
-        let k1 = self.first_stage(&x0, drive, &frame);
-        let k2 = self.derivative(&self.stage_state(&x0, &k1, 0.5 * h), drive, &frame);
-        let k3 = self.derivative(&self.stage_state(&x0, &k2, 0.75 * h), drive, &frame);
-        *x += (k1.dx * 2.0 + k2.dx * 3.0 + k3.dx * 4.0) * (h / 9.0);
-        if METERS {
-            let increment =
-                (self.power_w(&k1) * 2.0 + self.power_w(&k2) * 3.0 + self.power_w(&k3) * 4.0)
-                    * (h / 9.0);
-            if let Some(meters) = self.meters.as_mut() {
-                *meters += increment;
+    fn stage_state_of_row<const S: usize>(
+        &self,
+        x0: &Dynamic,
+        k: &[Rates; S],
+        row: &[f64; S],
+        stage: usize,
+        h: f64,
+    ) -> Dynamic {
+        let mut x = *x0;
+        let mut psi = Vector2::new(x0[idx::PSI_D], x0[idx::PSI_Q]);
+        let mut resistive = Vector2::zeros();
+        let mut first = true;
+        for (&a, kj) in row.iter().zip(k).take(stage) {
+            if a == 0.0 {
+                continue;
+            }
+            let ah = a * h;
+            x += dynamic(&kj.dx) * ah;
+            psi += kj.dpsi_without_r * ah;
+            let r = kj.i_rsm_dq_a * (ah * self.rsm_resistance_ohm);
+            if first {
+                resistive = r;
+                first = false;
+            } else {
+                resistive += r;
             }
         }
+        psi -= resistive;
+        x[idx::PSI_D] = psi.x;
+        x[idx::PSI_Q] = psi.y;
+        x
     }
 
-    /// One classical RK4 step of length `h`: `x + h (k1 + 2 k2 + 2 k3 + k4) / 6`, stage
-    /// states for the dynamic components only; with `METERS` the energy meters advance by
-    /// the same weights.
+    /// One step of length `h` of the explicit Runge-Kutta method `tableau`: stage `i` at
+    /// `x0 + h sum_{j<i} a_ij k_j`, `x + (sum_i b_i k_i) (h / b_divisor)` (zero weights
+    /// skipped, the sum from the first stage on). Stage states are formed for the dynamic
+    /// components only (the quadratures' stage values are never read). With `METERS` the
+    /// energy meters advance by the same weights.
     #[inline(always)]
-    fn rk4_step<const METERS: bool>(&mut self, x: &mut State, h: f64, drive: &Drive) {
+    fn rk_step<const S: usize, const METERS: bool>(
+        &mut self,
+        x: &mut State,
+        h: f64,
+        drive: &Drive,
+        tableau: &'static Tableau<S>,
+    ) {
         let frame = self.begin_step(x, drive);
         let x0 = dynamic(x);
-        let k1 = self.first_stage(&x0, drive, &frame);
-        let k2 = self.derivative(&self.stage_state(&x0, &k1, 0.5 * h), drive, &frame);
-        let k3 = self.derivative(&self.stage_state(&x0, &k2, 0.5 * h), drive, &frame);
-        let k4 = self.derivative(&self.stage_state(&x0, &k3, h), drive, &frame);
-        *x += (k1.dx + (k2.dx + k3.dx) * 2.0 + k4.dx) * (h / 6.0);
+        let mut k = [Rates::ZERO; S];
+        k[0] = self.first_stage(&x0, drive, &frame);
+        for stage in 1..S {
+            let xs = self.stage_state_of_row(&x0, &k, &tableau.a[stage], stage, h);
+            k[stage] = self.derivative(&xs, drive, &frame);
+        }
+        let scale = h / tableau.b_divisor;
+        *x += weighted_sum(&k, &tableau.b, |kj| kj.dx) * scale;
         if METERS {
-            let increment = (self.power_w(&k1)
-                + (self.power_w(&k2) + self.power_w(&k3)) * 2.0
-                + self.power_w(&k4))
-                * (h / 6.0);
+            let increment = weighted_sum(&k, &tableau.b, |kj| self.power_w(kj)) * scale;
             if let Some(meters) = self.meters.as_mut() {
                 *meters += increment;
             }
@@ -569,14 +706,54 @@ impl<M: FluxModel> Model<M> {
             }
         };
         match (self.integrator, self.meters.is_some()) {
-            (Integrator::BogackiShampine, false) => {
-                repeat(self, Self::bogacki_shampine_step::<false>)
+            (Integrator::BogackiShampine, false) => repeat(self, |m, x, h, d| {
+                m.rk_step::<3, false>(x, h, d, &BOGACKI_SHAMPINE)
+            }),
+            (Integrator::BogackiShampine, true) => repeat(self, |m, x, h, d| {
+                m.rk_step::<3, true>(x, h, d, &BOGACKI_SHAMPINE)
+            }),
+            (Integrator::Rk4, false) => {
+                repeat(self, |m, x, h, d| m.rk_step::<4, false>(x, h, d, &RK4))
             }
-            (Integrator::BogackiShampine, true) => {
-                repeat(self, Self::bogacki_shampine_step::<true>)
+            (Integrator::Rk4, true) => {
+                repeat(self, |m, x, h, d| m.rk_step::<4, true>(x, h, d, &RK4))
             }
-            (Integrator::Rk4, false) => repeat(self, Self::rk4_step::<false>),
-            (Integrator::Rk4, true) => repeat(self, Self::rk4_step::<true>),
+            (Integrator::DormandPrince5, false) => repeat(self, |m, x, h, d| {
+                m.rk_step::<6, false>(x, h, d, &DORMAND_PRINCE5)
+            }),
+            (Integrator::DormandPrince5, true) => repeat(self, |m, x, h, d| {
+                m.rk_step::<6, true>(x, h, d, &DORMAND_PRINCE5)
+            }),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each tableau is consistent: explicit, the nodes are the row sums, the weights sum
+    /// to the divisor (first order), and `sum b_i c_i = 1/2` (second order).
+    fn check<const S: usize>(t: &Tableau<S>) {
+        for (i, row) in t.a.iter().enumerate() {
+            assert!(row[i..].iter().all(|&a| a == 0.0), "row {i} not explicit");
+            let sum: f64 = row.iter().sum();
+            assert!(
+                (sum - t.c[i]).abs() < 1e-14,
+                "row {i}: {sum} vs c {}",
+                t.c[i]
+            );
+        }
+        let b_sum: f64 = t.b.iter().sum::<f64>() / t.b_divisor;
+        assert!((b_sum - 1.0).abs() < 1e-14, "weights sum to {b_sum}");
+        let bc: f64 = t.b.iter().zip(&t.c).map(|(b, c)| b * c).sum::<f64>() / t.b_divisor;
+        assert!((bc - 0.5).abs() < 1e-14, "sum b c = {bc}");
+    }
+
+    #[test]
+    fn tableaus_are_consistent() {
+        check(&BOGACKI_SHAMPINE);
+        check(&RK4);
+        check(&DORMAND_PRINCE5);
     }
 }

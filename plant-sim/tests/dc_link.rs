@@ -94,6 +94,11 @@ struct StepRun {
 /// The torque-step run: 20 ms at zero torque, then 58 N*m (at speed, 157 rad/s).
 fn torque_step(ideal: bool, vsi: VsiModel) -> StepRun {
     let (mut config, machine) = common::default_setup();
+    // The internal steps resolve the link's ripple within a period, which the predictions
+    // below are formed from: the authors' solver (ode3 at 10 us, 25 steps per period), not
+    // the default's one step per period.
+    config.plant.integrator = rsm_config::Integrator::BogackiShampine;
+    config.plant.internal_step_s = 1e-5;
     config.plant.dc_link.ideal = ideal;
     config.plant.vsi = vsi;
     config.plant.start.mode = StartMode::AtSpeed;

@@ -173,6 +173,11 @@ type Trace = Vec<(f64, f64, f64, f64)>;
 /// plant's integration steps.
 fn paper_segments() -> (Trace, Vec<f64>) {
     let (mut config, machine) = common::default_setup();
+    // The reference loop below reads the RSM torque after each internal step (interpolated
+    // within a period, an h^2 check against whole periods): the authors' solver (ode3 at
+    // 10 us, 25 steps per period), not the default's one step per period.
+    config.plant.integrator = rsm_config::Integrator::BogackiShampine;
+    config.plant.internal_step_s = 1e-5;
     // The authors' loop: without the torque feed-forward (stated, not left to the default).
     config.plant.load_machine.torque_feedforward = false;
     // The reference writes out the authors' values: the configuration must hold them.

@@ -274,9 +274,15 @@ fn parse(bytes: &[u8], path: &Path) -> Result<Recording, ReadError> {
                 remaining = later;
             }
             Ok(LinearReadEvent::Record { opcode, data }) => {
-                let record = mcap::parse_record(opcode, data)
-                    .map_err(|e| parser.corrupt(format!("record {opcode:#04x}: {e}")))?;
-                parser.record(record)?;
+                let read = fed.len() - remaining.len();
+                let record = mcap::parse_record(opcode, data).map_err(|e| {
+                    parser.corrupt(format!(
+                        "{}: the {} does not parse: {e}",
+                        locate(bytes, read),
+                        record_name(opcode)
+                    ))
+                })?;
+                parser.record(record).map_err(|e| located(e, bytes, read))?;
             }
             Err(McapError::UnexpectedEof) if remaining.is_empty() => {
                 let mut reason = McapError::UnexpectedEof.to_string();
@@ -290,10 +296,83 @@ fn parse(bytes: &[u8], path: &Path) -> Result<Recording, ReadError> {
                 parser.recording.integrity.truncated = Some(reason);
                 break;
             }
-            Err(e) => return Err(parser.corrupt(e.to_string())),
+            Err(e) => {
+                let read = fed.len() - remaining.len();
+                return Err(parser.corrupt(format!("{}: {e}", locate(bytes, read))));
+            }
         }
     }
     Ok(parser.finish())
+}
+
+/// A [`ReadError::Corrupt`] raised while the reader had read `read` bytes, with the place.
+fn located(err: ReadError, bytes: &[u8], read: usize) -> ReadError {
+    match err {
+        ReadError::Corrupt { path, reason } => ReadError::Corrupt {
+            path,
+            reason: format!("{}: {reason}", locate(bytes, read)),
+        },
+        other => other,
+    }
+}
+
+/// Where the streaming reader stopped, for an error message: the byte it had read up to
+/// (the damage is before it) and the top-level record that byte belongs to, found by
+/// following the records' length fields from the start (a record whose length field is
+/// itself damaged is named as the last one that could be followed).
+fn locate(bytes: &[u8], read: usize) -> String {
+    const OPCODE_LEN: usize = 1 + 8;
+    let last = read.saturating_sub(1);
+    let mut at = MAGIC.len();
+    let record = loop {
+        let Some(&opcode) = bytes.get(at) else {
+            break None;
+        };
+        let end = bytes
+            .get(at + 1..)
+            .and_then(|b| b.first_chunk::<8>())
+            .and_then(|len| usize::try_from(u64::from_le_bytes(*len)).ok())
+            .and_then(|len| (at + OPCODE_LEN).checked_add(len));
+        match end {
+            Some(end) if end <= last => at = end,
+            _ => break Some((opcode, at)),
+        }
+    };
+    match record {
+        Some((opcode, at)) if last >= at => format!(
+            "at byte {read} of {}, in the {} at offset {at}",
+            bytes.len(),
+            record_name(opcode)
+        ),
+        _ => format!(
+            "at byte {read} of {}, in the record after offset {at}",
+            bytes.len()
+        ),
+    }
+}
+
+/// The MCAP name of record `opcode`, e.g. `chunk record (opcode 0x06)`.
+fn record_name(opcode: u8) -> String {
+    use mcap::records::op;
+    let name = match opcode {
+        op::HEADER => "header",
+        op::FOOTER => "footer",
+        op::SCHEMA => "schema",
+        op::CHANNEL => "channel",
+        op::MESSAGE => "message",
+        op::CHUNK => "chunk",
+        op::MESSAGE_INDEX => "message index",
+        op::CHUNK_INDEX => "chunk index",
+        op::ATTACHMENT => "attachment",
+        op::ATTACHMENT_INDEX => "attachment index",
+        op::STATISTICS => "statistics",
+        op::METADATA => "metadata",
+        op::METADATA_INDEX => "metadata index",
+        op::SUMMARY_OFFSET => "summary offset",
+        op::DATA_END => "data end",
+        _ => "unknown",
+    };
+    format!("{name} record (opcode {opcode:#04x})")
 }
 
 /// A chunk the writer started but never finished: the file ends inside it, and its header

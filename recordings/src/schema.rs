@@ -274,6 +274,14 @@ pub fn cycle_timing_v1_schema() -> StreamSchema {
     }
 }
 
+/// Appends the message of `sample` to `out`: the CDR encapsulation header, then the body.
+/// The one encoding of a message, shared by the recording writer and the live view
+/// (`rsm-hil run --live`), so both carry the same bytes.
+pub fn encode_message<T: RecordedSample>(sample: &T, out: &mut Vec<u8>) {
+    out.extend_from_slice(&CDR_LE_HEADER);
+    sample.encode_body(out);
+}
+
 /// The MCAP topic of a stream, `/<stream name>`.
 pub fn topic(stream: Stream) -> String {
     format!("/{}", stream.name())

@@ -15,7 +15,7 @@ use rsm_ipc::Stream;
 
 use crate::schema::{
     CDR_LE_HEADER, MESSAGE_ENCODING, RecordedSample, SCHEMA_ENCODING, StreamSchema, TYPE_NAME_KEY,
-    stream_schema, topic,
+    encode_message, stream_schema, topic,
 };
 use crate::{CONFIG_ATTACHMENT, CONFIG_MEDIA_TYPE, FORMAT, METADATA_NAME};
 
@@ -233,8 +233,7 @@ impl<W: Write + Seek> RecordingWriter<W> {
             .copied()
             .unwrap_or_default();
         self.buffer.clear();
-        self.buffer.extend_from_slice(&CDR_LE_HEADER);
-        sample.encode_body(&mut self.buffer);
+        encode_message(sample, &mut self.buffer);
         let body = self.buffer.get(CDR_LE_HEADER.len()..).unwrap_or_default();
         let sequence = first_word(body) as u32;
         self.mcap

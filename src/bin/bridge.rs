@@ -11,9 +11,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use rsm_hil::hil::READY_LINE;
-use rsm_hil::hil::bridge::{
-    BridgeOptions, DEFAULT_SILENCE_PERIODS, DEFAULT_WATCHDOG_PERIODS, run_bridge,
-};
+use rsm_hil::hil::bridge::{BridgeOptions, run_bridge};
 use rsm_hil::hil::plant::PlantOptions;
 use rsm_hil::hil::setup::{ProcessArgs, ProcessSetup};
 
@@ -39,13 +37,13 @@ struct Cli {
     #[arg(long, value_name = "PID")]
     controller_pid: Option<i32>,
     /// Periods without a frame from the board after which the bridge stops with an error
-    /// (realtime; lockstep waits 5 s).
-    #[arg(long, value_name = "N", default_value_t = DEFAULT_SILENCE_PERIODS)]
-    silence_periods: u64,
+    /// (realtime; lockstep waits 5 s); default `run.bridge.silence_periods`.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    silence_periods: Option<u64>,
     /// The board's watchdog: periods without a valid frame from the host after which it
-    /// enters its safe state.
-    #[arg(long, value_name = "N", default_value_t = DEFAULT_WATCHDOG_PERIODS)]
-    watchdog_periods: u32,
+    /// enters its safe state; default `run.bridge.watchdog_periods`.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
+    watchdog_periods: Option<u32>,
 }
 
 fn main() -> ExitCode {
@@ -64,8 +62,13 @@ fn main() -> ExitCode {
             expect_subscribers: cli.expect_subscribers,
             controller_pid: cli.controller_pid,
         },
-        silence_periods: cli.silence_periods,
-        watchdog_periods: cli.watchdog_periods,
+        silence_periods: cli
+            .silence_periods
+            .unwrap_or(setup.config.run.bridge.silence_periods),
+        // The checker bounds the key to 1..=1000000, which fits the frame's u32.
+        watchdog_periods: cli
+            .watchdog_periods
+            .unwrap_or(u32::try_from(setup.config.run.bridge.watchdog_periods).unwrap_or(u32::MAX)),
     };
     match run_bridge(&setup, &options, || println!("{READY_LINE}")) {
         Ok(report) => {

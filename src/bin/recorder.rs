@@ -7,7 +7,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use rsm_hil::hil::READY_LINE;
-use rsm_hil::hil::recorder::{RecorderError, run_recorder};
+use rsm_hil::hil::recorder::{PROGRESS_PREFIX, RecorderError, run_recorder_with_progress};
 use rsm_hil::hil::setup::{ProcessArgs, ProcessSetup};
 
 /// The recorder of the HIL process set: every sample of every stream into one MCAP file
@@ -23,6 +23,10 @@ struct Cli {
     /// Write no file; only summarise.
     #[arg(long, conflicts_with = "output")]
     no_output: bool,
+    /// Print the run so far (`progress {json}`) on stdout at this interval, for the
+    /// launcher's terminal status line.
+    #[arg(long, value_name = "MS")]
+    progress_interval_ms: Option<u64>,
 }
 
 fn main() -> ExitCode {
@@ -34,7 +38,21 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match run_recorder(&setup, cli.output.as_deref(), || println!("{READY_LINE}")) {
+    let interval = cli
+        .progress_interval_ms
+        .map(std::time::Duration::from_millis);
+    let on_progress = |p: &rsm_hil::hil::recorder::RunProgress| {
+        if let Ok(json) = serde_json::to_string(p) {
+            println!("{PROGRESS_PREFIX}{json}");
+        }
+    };
+    match run_recorder_with_progress(
+        &setup,
+        cli.output.as_deref(),
+        interval,
+        || println!("{READY_LINE}"),
+        on_progress,
+    ) {
         Ok(summary) => {
             println!("{}", serde_json::to_string(&summary).unwrap_or_default());
             ExitCode::SUCCESS

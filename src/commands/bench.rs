@@ -57,7 +57,9 @@ pub struct BenchControllerArgs {
     /// Print only JSON: {"controller", "scenario", "shooting_intervals", "cycles",
     /// "clock_ns", "stages_us": {"ekf", "rti_preparation", "rti_feedback",
     /// "feedback_call", "whole_cycle"} each {"p50", "p99", "p99_9", "max"},
-    /// "qp_iterations": {"p50", "p99", "max"}}.
+    /// "qp_iterations": {"p50", "p99", "max"}, "loop_s" (wall time of the whole closed
+    /// loop: `rsm-hil simulate`'s loop for this configuration, the baseline of
+    /// `scripts/bench-lockstep.sh`)}.
     #[arg(long)]
     pub json: bool,
 }
@@ -111,6 +113,7 @@ struct Report {
     clock_ns: f64,
     stages_us: Stages,
     qp_iterations: Iterations,
+    loop_s: f64,
 }
 
 /// Runs `rsm-hil bench ...`.
@@ -159,7 +162,9 @@ fn controller(args: &BenchControllerArgs) -> anyhow::Result<()> {
     }
     let simulation =
         Simulation::new(&config, &machine, scenario).context("cannot set up the closed loop")?;
+    let loop_start = Instant::now();
     let run = simulation.run();
+    let loop_s = loop_start.elapsed().as_secs_f64();
     let records = &run.records;
     let stages = Stages {
         ekf: summary(records, |r| r.actuation.ekf_ns).into(),
@@ -181,6 +186,7 @@ fn controller(args: &BenchControllerArgs) -> anyhow::Result<()> {
             p99: iterations.p99_ns,
             max: iterations.max_ns,
         },
+        loop_s,
     };
     if args.json {
         println!(
@@ -219,5 +225,6 @@ fn controller(args: &BenchControllerArgs) -> anyhow::Result<()> {
         "qp iterations per feedback: p50 {}, p99 {}, max {}",
         report.qp_iterations.p50, report.qp_iterations.p99, report.qp_iterations.max
     );
+    println!("whole closed loop: {:.4} s", report.loop_s);
     Ok(())
 }

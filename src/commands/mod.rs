@@ -11,6 +11,7 @@ pub mod report;
 pub mod run;
 pub mod simulate;
 pub mod speed_limit;
+pub mod sweep;
 
 /// Exit code for an error: 2 when the cause is bad input (a configuration, data or input
 /// file the user supplied), 1 otherwise.
@@ -25,6 +26,11 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
             || cause.is::<rsm_hil::simulation::SimulationError>()
             || cause.is::<rsm_recordings::ReadError>()
             || cause.is::<rsm_hil::replay::RecordingInputError>()
+            || cause.is::<rsm_hil::sweep::plan::SweepFileError>()
+            || cause.is::<rsm_hil::sweep::run::TrialFileError>()
+            || cause
+                .downcast_ref::<rsm_hil::sweep::report::ReportError>()
+                .is_some_and(rsm_hil::sweep::report::ReportError::is_bad_input)
     });
     if bad_input { 2 } else { 1 }
 }

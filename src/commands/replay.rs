@@ -29,7 +29,15 @@ pub struct ReplayArgs {
     /// With --rerun: print the result as JSON.
     #[arg(long, requires = "rerun")]
     pub json: bool,
-    /// Republish at this multiple of the recorded rate (2 = twice as fast). Default 1.
+    /// Serve the recording over the Foxglove WebSocket protocol at ADDR:PORT (default
+    /// 127.0.0.1:8765) instead of republishing it: the channels of `rsm-hil run --live`, in
+    /// log-time order at --speed times the recorded pace, once a client subscribes.
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1,
+          default_missing_value = rsm_hil::hil::live::DEFAULT_LIVE_ADDRESS,
+          conflicts_with_all = ["rerun", "as_fast_as_possible", "run_id", "record"])]
+    pub live: Option<String>,
+    /// Republish (or, with --live, serve) at this multiple of the recorded rate (2 = twice
+    /// as fast). Default 1.
     #[arg(long, conflicts_with_all = ["rerun", "as_fast_as_possible"], value_name = "X")]
     pub speed: Option<f64>,
     /// Republish each sample as soon as the controller has answered the previous one.
@@ -58,7 +66,9 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     for warning in &loaded.warnings {
         eprintln!("warning: {warning}");
     }
-    if args.rerun {
+    if let Some(address) = &args.live {
+        run_live(&args, &loaded, address)
+    } else if args.rerun {
         run_rerun(&args, &loaded)
     } else {
         run_republish(&args, &loaded)
@@ -158,5 +168,62 @@ fn run_republish(args: &ReplayArgs, loaded: &LoadedRecording) -> anyhow::Result<
     let options = RepublishOptions::new(pacing, run_id, args.record.clone(), args.timeout_s)?;
     let summary = republish(loaded, &options)?;
     println!("{summary}");
+    Ok(())
+}
+
+/// `rsm-hil replay FILE --live`: the recording over the Foxglove WebSocket protocol, with a
+/// status line on a terminal.
+fn run_live(args: &ReplayArgs, loaded: &LoadedRecording, address: &str) -> anyhow::Result<()> {
+    use rsm_hil::hil::live::{LiveServer, app_url, message_count, serve_recording};
+    use std::io::IsTerminal as _;
+    let address: std::net::SocketAddr = address
+        .parse()
+        .with_context(|| format!("--live {address}: expected ADDR:PORT, e.g. 127.0.0.1:8765"))?;
+    let speed = args.speed.unwrap_or(1.0);
+    if !(speed.is_finite() && speed > 0.0) {
+        anyhow::bail!("--speed {speed}: must be a positive number");
+    }
+    let mut live = LiveServer::start(address, 1)?;
+    eprintln!(
+        "live view: ws://{}  open {}  (waiting for a client)",
+        live.address(),
+        app_url(live.address())
+    );
+    let total = message_count(&loaded.recording);
+    let bar = std::io::stdout().is_terminal().then(|| {
+        let bar = indicatif::ProgressBar::with_draw_target(
+            Some(total),
+            indicatif::ProgressDrawTarget::stdout_with_hz(5),
+        );
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:24}] {pos}/{len} messages, {eta} left",
+        ) {
+            bar.set_style(style.progress_chars("=> "));
+        }
+        bar
+    });
+    let mut on_progress = |sent: u64| {
+        if let Some(bar) = &bar {
+            bar.set_position(sent);
+        }
+    };
+    serve_recording(
+        &mut live,
+        &loaded.recording,
+        speed,
+        true,
+        &|| false,
+        &mut on_progress,
+    );
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    let report = live.stop();
+    eprintln!(
+        "live view: {} of {} messages of {} sent",
+        report.messages_encoded,
+        total,
+        loaded.path.display()
+    );
     Ok(())
 }

@@ -2,14 +2,17 @@
 //! recorder as separate processes over iceoryx2, a summary of the deadline monitor and the
 //! tracking, and the recording.
 
+use std::io::IsTerminal as _;
 use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
 use rsm_config::{Config, ConfigError, RunMode};
 use rsm_hil::hil::bridge::WireReport;
-use rsm_hil::hil::launcher::{LaunchOptions, PlantSide, RunOutcome, launch, sibling_bin_dir};
-use rsm_hil::hil::recorder::{PercentilesUs, RecorderSummary};
+use rsm_hil::hil::launcher::{
+    LaunchOptions, LiveOptions, PlantSide, RunOutcome, launch_observed, sibling_bin_dir,
+};
+use rsm_hil::hil::recorder::{PercentilesUs, RecorderSummary, RunProgress};
 use rsm_hil::simulation::{controller_name, cycle_count};
 
 use crate::commands::simulate::RunSelection;
@@ -63,7 +66,8 @@ pub struct RunArgs {
     #[arg(long, value_name = "HOST:PORT", requires = "plant")]
     pub endpoint: Option<String>,
     /// Print the summary as JSON: {"run_id", "mode", "controller", "scenario", "rate_hz",
-    /// "cycles", "deadline_misses", "fallback_periods", "overruns", "safe_state",
+    /// "cycles", "deadline_misses", "fallback_periods", "overruns", "recorder_holds" (lockstep
+    /// cycles before which the plant waited for the recorder), "safe_state",
     /// "turnaround_us": {"p50", "p99", "p999", "max"}, "transport_in_us", "ekf_us",
     /// "feedback_us", "transport_out_us" (each as turnaround_us),
     /// "turnaround_histogram_25us", "rms_current_error_a", "lost_samples",
@@ -77,6 +81,16 @@ pub struct RunArgs {
     /// turnaround_us), "wire_share_p50"})}.
     #[arg(long)]
     pub json: bool,
+    /// Serve every stream live over the Foxglove WebSocket protocol at ADDR:PORT (default
+    /// 127.0.0.1:8765; port 0 takes a free one): the `live` process, with the recording's
+    /// topics, schemas and CDR bytes. The address to open in Foxglove is printed on stderr.
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1,
+          default_missing_value = rsm_hil::hil::live::DEFAULT_LIVE_ADDRESS)]
+    pub live: Option<String>,
+    /// With --live: send every N-th sample (by seq) of the streams (all by default).
+    #[arg(long, value_name = "N", requires = "live", default_value_t = 1,
+          value_parser = clap::value_parser!(u64).range(1..))]
+    pub live_decimate: u64,
 }
 
 /// The configuration of `args` with its overrides applied and checked.
@@ -93,8 +107,8 @@ fn resolve_config(args: &RunArgs) -> anyhow::Result<Config> {
         let period_s = 1.0 / rate_hz;
         if rate_hz.is_finite() && rate_hz > 0.0 {
             config.run.deadline_budget_s = config.run.deadline_budget_s.min(period_s);
-            config.run.controller_wait.spin_margin_s =
-                config.run.controller_wait.spin_margin_s.min(0.5 * period_s);
+            config.run.wait.spin_margin_s = config.run.wait.spin_margin_s.min(0.5 * period_s);
+            config.run.wait.futex_spin_s = config.run.wait.futex_spin_s.min(0.5 * period_s);
             // The plant's internal step must divide the period: the largest such step not
             // above the configured one.
             let step_s = config.plant.internal_step_s;
@@ -187,6 +201,18 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 endpoint: args.endpoint.clone(),
             },
         },
+        live: match &args.live {
+            Some(address) => {
+                address.parse::<std::net::SocketAddr>().with_context(|| {
+                    format!("--live {address}: expected ADDR:PORT, e.g. 127.0.0.1:8765")
+                })?;
+                Some(LiveOptions {
+                    address: address.clone(),
+                    decimate: args.live_decimate,
+                })
+            }
+            None => None,
+        },
     };
     if !args.json {
         eprintln!(
@@ -194,7 +220,25 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             scenario.name, config.run.rate_hz
         );
     }
-    let outcome = launch(&options)?;
+    // The status line: on a terminal only, never with --json (stdout stays the summary).
+    let outcome = if !args.json && std::io::stdout().is_terminal() {
+        let bar = cycles_bar(cycles_planned);
+        let mut on_progress = |p: &RunProgress| {
+            bar.set_position(p.cycles.min(cycles_planned));
+            bar.set_message(run_message(p));
+        };
+        let outcome = launch_observed(&options, Some(&mut on_progress));
+        bar.finish_and_clear();
+        outcome?
+    } else {
+        launch_observed(&options, None)?
+    };
+    if let Some(f) = &outcome.viewer_failure {
+        eprintln!(
+            "warning: the {} process (pid {}) ended: {}; the run went on without it",
+            f.process, f.pid, f.status
+        );
+    }
     let header = Header {
         mode,
         plant: match args.plant {
@@ -229,6 +273,31 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The terminal status line of a run: elapsed, the cycles done of those planned, the
+/// remaining time (from the rate so far), and the message of [`run_message`]. Drawn on
+/// stdout, which the caller has checked is a terminal; cleared before the summary.
+pub(crate) fn cycles_bar(len: u64) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(len),
+        indicatif::ProgressDrawTarget::stdout_with_hz(5),
+    );
+    if let Ok(style) = indicatif::ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:24}] {pos}/{len} cycles, {eta} left | {msg}",
+    ) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    bar
+}
+
+/// `deadline misses N, turnaround p99 X us`.
+pub(crate) fn run_message(p: &RunProgress) -> String {
+    format!(
+        "deadline misses {}, turnaround p99 {:.1} us",
+        p.deadline_misses, p.turnaround_p99_us
+    )
+}
+
 struct Header<'a> {
     mode: &'static str,
     plant: &'static str,
@@ -253,6 +322,7 @@ fn summary_json(h: &Header, o: &RunOutcome) -> serde_json::Value {
         "deadline_misses": s.deadline_misses,
         "fallback_periods": s.fallback_periods,
         "overruns": o.plant.map(|p| p.overruns),
+        "recorder_holds": o.plant.map(|p| p.recorder_holds),
         "safe_state": s.safe_state,
         "safe_state_seq": s.safe_state_seq,
         "turnaround_us": percentiles_json(&s.turnaround_us),

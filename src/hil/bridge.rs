@@ -59,15 +59,6 @@ use crate::hil::recorder::PercentilesUs;
 use crate::hil::setup::{ProcessSetup, Role, report_warnings};
 use crate::simulation::{cycle_count, setpoint_at};
 
-/// Periods of silence after which the bridge gives the board up (realtime; 50 ms at 4 kHz:
-/// above the host stalls of a shared 2-vCPU VM, up to about 15 ms, and within the 100 ms in
-/// which a dead board must be named).
-pub const DEFAULT_SILENCE_PERIODS: u64 = 200;
-/// Periods without a valid host frame after which the board enters its safe state (100 ms
-/// at 4 kHz). A dead host is caught earlier by `run.max_consecutive_misses` (10 periods
-/// without an ACT); the watchdog covers a host that sends nothing at all, and is long
-/// enough that a stall of a shared VM (both sides stop) is not taken for a dead host.
-pub const DEFAULT_WATCHDOG_PERIODS: u32 = 400;
 /// How often the HELLO is repeated until the board answers.
 const HELLO_REPEAT: Duration = Duration::from_millis(100);
 /// Part of the period the bridge keeps after its wait for the actuation (realtime), for

@@ -1,5 +1,5 @@
 //! The `controller` process: waits for measurement k by the configured strategy
-//! (`run.controller_wait`), runs the controller's feedback, sends actuation k at once
+//! (`run.wait`), runs the controller's feedback, sends actuation k at once
 //! (stamped with `t_ctrl_rx`/`t_ctrl_tx`), then runs the preparation of the next sample and
 //! publishes the [`ControllerState`]. It uses the newest setpoint, which the plant publishes
 //! right before each measurement. It stops on SIGINT/SIGTERM, and when the plant is gone
@@ -13,7 +13,7 @@ use rsm_ipc::names::EventDirection;
 use rsm_ipc::wait::WaitError;
 use rsm_ipc::{
     Actuation, ControllerState, IpcNode, Measurement, Publisher, ServiceNames, Setpoint,
-    Subscriber, SubscriberRole, WaitStrategy, Waiter, monotonic_now_ns,
+    Subscriber, SubscriberRole, Waiter, Wake, monotonic_now_ns,
 };
 
 use serde::{Deserialize, Serialize};
@@ -66,7 +66,7 @@ struct Ports {
     setpoints: Subscriber<Setpoint>,
     actuations: Publisher<Actuation>,
     states: Publisher<ControllerState>,
-    notifier: rsm_ipc::Notifier,
+    wake: Wake,
 }
 
 /// Runs the controller process of `setup`; `on_ready` is called once the ports exist.
@@ -80,13 +80,7 @@ pub fn run_controller(
         ServiceNames::new(setup.run_id.clone()),
     )
     .map_err(IpcError::from)?;
-    // Lockstep: by the event, as the plant (see `crate::hil::plant`).
-    let lockstep = setup.config.run.mode == rsm_config::RunMode::Lockstep;
-    let strategy = if lockstep {
-        WaitStrategy::Event
-    } else {
-        setup.wait_strategy()
-    };
+    let strategy = setup.wait_strategy();
     let ports = Ports {
         measurements: Waiter::new(&node, strategy).map_err(IpcError::from)?,
         setpoints: node
@@ -94,9 +88,12 @@ pub fn run_controller(
             .map_err(IpcError::from)?,
         actuations: node.publisher().map_err(IpcError::from)?,
         states: node.publisher().map_err(IpcError::from)?,
-        notifier: node
-            .notifier(EventDirection::ControllerToPlant)
-            .map_err(IpcError::from)?,
+        wake: Wake::new(
+            &node,
+            EventDirection::ControllerToPlant,
+            setup.plant_wait_strategy(),
+        )
+        .map_err(IpcError::from)?,
     };
     let warnings = setup.apply_realtime(Role::Controller)?;
     report_warnings(Role::Controller, &warnings);
@@ -150,9 +147,7 @@ fn control_loop(
         actuation.t_ctrl_rx_ns = t_ctrl_rx_ns;
         actuation.t_ctrl_tx_ns = monotonic_now_ns();
         ports.actuations.publish(&actuation)?;
-        if ports.notifier.listener_count() > 0 {
-            ports.notifier.notify()?;
-        }
+        ports.wake.wake()?;
         controller.prepare();
         ports.states.publish(&state)?;
         report.cycles += 1;

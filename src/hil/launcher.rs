@@ -3,7 +3,10 @@
 //! an `io-endpoint`) as separate OS processes (the sibling binaries of the running
 //! executable) on one run id and one resolved configuration file, waits until each is
 //! ready, supervises them, stops them and collects their reports. The list of processes is
-//! data; supervision only knows their kinds ([`ProcessKind`]).
+//! data; supervision only knows their kinds ([`ProcessKind`]). With
+//! [`LaunchOptions::live`] the `live` process ([`crate::hil::live`]) follows the recorder: a
+//! [`ProcessKind::Viewer`], whose end never ends the run. With [`launch_observed`] the
+//! recorder reports the run so far on its stdout, for the terminal status line.
 //!
 //! Stopping: when the plant finishes the scenario, the controller and then the recorder
 //! get SIGTERM (the recorder drains its buffers and finishes the file). When any process
@@ -29,8 +32,9 @@ use rsm_config::Config;
 use rsm_ipc::RunId;
 
 use crate::hil::READY_LINE;
+use crate::hil::live::LIVE_NAME;
 use crate::hil::plant::PlantReport;
-use crate::hil::recorder::RecorderSummary;
+use crate::hil::recorder::{PROGRESS_PREFIX, RecorderSummary, RunProgress};
 use crate::hil::setup::Role;
 
 /// How long a process may take to become ready (the NMPC's set-up included).
@@ -65,7 +69,23 @@ pub struct LaunchOptions {
     pub run_id: Option<RunId>,
     /// What stands on the plant side of the set.
     pub plant_side: PlantSide,
+    /// The live view (`rsm-hil run --live`): none without it.
+    pub live: Option<LiveOptions>,
 }
+
+/// The optional `live` process.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LiveOptions {
+    /// ADDR:PORT to listen on.
+    pub address: String,
+    /// Send every N-th sample.
+    pub decimate: u64,
+}
+
+/// How often the recorder reports the run so far when the launcher shows progress.
+pub const PROGRESS_INTERVAL: Duration = Duration::from_millis(200);
+/// How long the live process gets between SIGTERM and SIGKILL.
+pub const LIVE_GRACE: Duration = Duration::from_secs(3);
 
 /// What stands on the plant side of a run.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -91,6 +111,9 @@ pub enum ProcessKind {
     Peer,
     /// The recorder: stopped last, given time to finish its file.
     Sink,
+    /// An optional viewer (the live view): its end, normal or not, never ends the run; it
+    /// is stopped with the sink.
+    Viewer,
 }
 
 /// An argument of a process, resolved when the process is started.
@@ -161,6 +184,8 @@ pub struct RunOutcome {
     pub pids: Vec<(&'static str, u32)>,
     /// The local `io-endpoint`'s report line (JSON), when one ran.
     pub endpoint_report: Option<String>,
+    /// The live process, if it ended unsuccessfully (the run went on without it).
+    pub viewer_failure: Option<ProcessFailure>,
 }
 
 /// Failure to launch or supervise.
@@ -343,9 +368,26 @@ impl Proc {
     /// The last line the child printed (its JSON report), after it has exited.
     fn report_line(&mut self) -> Option<String> {
         while let Ok(line) = self.lines.recv_timeout(Duration::from_millis(200)) {
-            self.last_line = Some(line);
+            if !line.starts_with(PROGRESS_PREFIX) {
+                self.last_line = Some(line);
+            }
         }
         self.last_line.take()
+    }
+
+    /// Takes the lines printed so far: progress lines go to `on_progress`, the others are
+    /// kept as the last line.
+    fn take_progress(&mut self, on_progress: &mut dyn FnMut(&RunProgress)) {
+        while let Ok(line) = self.lines.try_recv() {
+            match line.strip_prefix(PROGRESS_PREFIX) {
+                Some(json) => {
+                    if let Ok(p) = serde_json::from_str::<RunProgress>(json) {
+                        on_progress(&p);
+                    }
+                }
+                None => self.last_line = Some(line),
+            }
+        }
     }
 
     /// The child's end as a failure, if it ended unsuccessfully (or at all, with
@@ -371,6 +413,16 @@ pub fn describe(status: ExitStatus) -> String {
 
 /// Runs the process set as `options` say; returns when every process has exited.
 pub fn launch(options: &LaunchOptions) -> Result<RunOutcome, LaunchError> {
+    launch_observed(options, None)
+}
+
+/// [`launch`], calling `on_progress` with the recorder's view of the run so far (every
+/// [`PROGRESS_INTERVAL`]) while it runs. The recorder prints it on its stdout, which the
+/// launcher reads anyway: no real-time process and no subscriber slot is involved.
+pub fn launch_observed(
+    options: &LaunchOptions,
+    on_progress: Option<&mut dyn FnMut(&RunProgress)>,
+) -> Result<RunOutcome, LaunchError> {
     catch_stop_signals();
     let run_id = options.run_id.clone().unwrap_or_else(RunId::unique);
     let config_path = std::env::temp_dir().join(format!("rsm-hil-{run_id}.toml"));
@@ -385,7 +437,7 @@ pub fn launch(options: &LaunchOptions) -> Result<RunOutcome, LaunchError> {
         path: config_path.clone(),
         reason: e.to_string(),
     })?;
-    let result = launch_with(options, &run_id, &config_path);
+    let result = launch_with(options, &run_id, &config_path, on_progress);
     // The file is the run's temporary copy; failing to remove it only leaves it behind.
     let _ = std::fs::remove_file(&config_path);
     result
@@ -395,6 +447,17 @@ pub fn launch(options: &LaunchOptions) -> Result<RunOutcome, LaunchError> {
 /// endpoint), the recorder, the controller, then the clock (`plant` or `bridge`). `common` are
 /// the arguments every process of the set takes (`--config`, `--run-id`).
 pub fn process_specs(options: &LaunchOptions, common: &[String]) -> Vec<ProcessSpec> {
+    process_specs_with(options, common, false)
+}
+
+/// [`process_specs`]; with `progress` the recorder reports the run so far on its stdout.
+/// With [`LaunchOptions::live`] the `live` process follows the recorder (a
+/// [`ProcessKind::Viewer`], ready before the controller, so it sees sample 0).
+pub fn process_specs_with(
+    options: &LaunchOptions,
+    common: &[String],
+    progress: bool,
+) -> Vec<ProcessSpec> {
     let text = |v: &[String]| v.iter().cloned().map(Arg::Text).collect::<Vec<_>>();
     let bin = |name: &str| options.bin_dir.join(name);
     let mut specs = Vec::new();
@@ -424,6 +487,12 @@ pub fn process_specs(options: &LaunchOptions, common: &[String]) -> Vec<ProcessS
         Some(path) => recorder_args.extend(["--output".to_owned(), path.display().to_string()]),
         None => recorder_args.push("--no-output".to_owned()),
     }
+    if progress {
+        recorder_args.extend([
+            "--progress-interval-ms".to_owned(),
+            PROGRESS_INTERVAL.as_millis().to_string(),
+        ]);
+    }
     specs.push(ProcessSpec {
         name: Role::Recorder.name(),
         program: bin(Role::Recorder.name()),
@@ -433,6 +502,24 @@ pub fn process_specs(options: &LaunchOptions, common: &[String]) -> Vec<ProcessS
         await_ready: true,
         may_end_first: false,
     });
+    if let Some(live) = &options.live {
+        let mut live_args = common.to_vec();
+        live_args.extend([
+            "--listen".to_owned(),
+            live.address.clone(),
+            "--decimate".to_owned(),
+            live.decimate.to_string(),
+        ]);
+        specs.push(ProcessSpec {
+            name: LIVE_NAME,
+            program: bin(LIVE_NAME),
+            args: text(&live_args),
+            kind: ProcessKind::Viewer,
+            stop_grace: LIVE_GRACE,
+            await_ready: true,
+            may_end_first: true,
+        });
+    }
     specs.push(ProcessSpec {
         name: Role::Controller.name(),
         program: bin(Role::Controller.name()),
@@ -525,6 +612,7 @@ fn launch_with(
     options: &LaunchOptions,
     run_id: &RunId,
     config_path: &Path,
+    on_progress: Option<&mut dyn FnMut(&RunProgress)>,
 ) -> Result<RunOutcome, LaunchError> {
     let common = [
         "--config".to_owned(),
@@ -532,15 +620,16 @@ fn launch_with(
         "--run-id".to_owned(),
         run_id.to_string(),
     ];
-    let specs = process_specs(options, &common);
+    let specs = process_specs_with(options, &common, on_progress.is_some());
     let mut set = start_set(&specs)?;
     let start = Instant::now();
     let pids = set.procs.iter().map(|p| (p.name, p.pid())).collect();
-    let (failure, interrupted, stop_ms) = set.supervise()?;
+    let (failure, interrupted, stop_ms) = set.supervise(on_progress)?;
     let wall_s = start.elapsed().as_secs_f64();
     let other_failures = set
         .procs
         .iter()
+        .filter(|p| p.kind != ProcessKind::Viewer)
         .filter_map(|p| p.failure(false))
         .filter(|f| {
             failure
@@ -561,9 +650,14 @@ fn launch_with(
                 summary = line.and_then(|l| serde_json::from_str::<RecorderSummary>(&l).ok());
             }
             ProcessKind::Peer if p.name == ENDPOINT_NAME => endpoint_report = line,
-            ProcessKind::Peer => {}
+            ProcessKind::Peer | ProcessKind::Viewer => {}
         }
     }
+    let viewer_failure = set
+        .procs
+        .iter()
+        .filter(|p| p.kind == ProcessKind::Viewer)
+        .find_map(|p| p.failure(false));
     // A bridge has no clock of its own: the overruns are the local endpoint's.
     if let (Some(report), Some(line)) = (plant_report.as_mut(), endpoint_report.as_deref())
         && let Ok(endpoint) = serde_json::from_str::<crate::hil::endpoint::EndpointReport>(line)
@@ -588,6 +682,7 @@ fn launch_with(
         wall_s,
         pids,
         endpoint_report,
+        viewer_failure,
     })
 }
 
@@ -619,16 +714,24 @@ impl ProcessSet {
 
     /// Supervises the set until all have exited. Returns the first abnormal end, whether a
     /// stop signal ended the run, and the stop time after a failure in ms.
-    fn supervise(&mut self) -> Result<(Option<ProcessFailure>, bool, Option<f64>), LaunchError> {
-        use ProcessKind::{Clock, Peer, Sink};
+    fn supervise(
+        &mut self,
+        mut on_progress: Option<&mut dyn FnMut(&RunProgress)>,
+    ) -> Result<(Option<ProcessFailure>, bool, Option<f64>), LaunchError> {
+        use ProcessKind::{Clock, Peer, Sink, Viewer};
         loop {
             if STOP_REQUESTED.load(Ordering::SeqCst) {
                 self.stop_kinds(&[Clock, Peer], Some(STOP_GRACE))?;
-                self.stop_kinds(&[Sink], None)?;
+                self.stop_kinds(&[Sink, Viewer], None)?;
                 return Ok((None, true, None));
             }
             for p in &mut self.procs {
                 p.poll()?;
+            }
+            if let Some(report) = on_progress.as_mut() {
+                for p in self.procs.iter_mut().filter(|p| p.kind == Sink) {
+                    p.take_progress(&mut **report);
+                }
             }
             let clock_running = self.clock().is_some_and(|p| p.status.is_none());
             // Abnormal: the clock failing, or another process ending while the clock runs.
@@ -639,6 +742,7 @@ impl ProcessSet {
                 .filter_map(|p| match p.kind {
                     Clock => p.failure(false),
                     Peer | Sink => p.failure(clock_running && !p.may_end_first),
+                    Viewer => None,
                 })
                 .collect();
             let first = failures
@@ -662,12 +766,12 @@ impl ProcessSet {
                 }
                 self.stop_kinds(&[Clock, Peer], Some(FAILURE_GRACE))?;
                 let stop_ms = detected.elapsed().as_secs_f64() * 1e3;
-                self.stop_kinds(&[Sink], None)?;
+                self.stop_kinds(&[Sink, Viewer], None)?;
                 return Ok((Some(failure), false, Some(stop_ms)));
             }
             if !clock_running {
                 // The clock finished the run.
-                self.stop_kinds(&[Peer, Sink], None)?;
+                self.stop_kinds(&[Peer, Sink, Viewer], None)?;
                 return Ok((None, false, None));
             }
             std::thread::sleep(Duration::from_millis(1));

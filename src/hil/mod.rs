@@ -27,12 +27,14 @@
 //!
 //! Modules: [`setup`] (common arguments, configuration, real-time options), [`monitor`]
 //! (the deadline monitor's per-cycle decision), [`plant`], [`controller`], [`recorder`],
-//! [`liveness`] (watching a peer process), [`launcher`].
+//! [`liveness`] (watching a peer process), [`launcher`], [`live`] (the optional live view over
+//! the Foxglove WebSocket protocol).
 
 pub mod bridge;
 pub mod controller;
 pub mod endpoint;
 pub mod launcher;
+pub mod live;
 pub mod liveness;
 pub mod monitor;
 pub mod plant;

@@ -28,10 +28,11 @@ use core::time::Duration;
 
 use rsm_config::RunMode;
 use rsm_ipc::names::EventDirection;
+use rsm_ipc::progress::{LOCKSTEP_RECORDER_LAG_CYCLES, RecorderProgress};
 use rsm_ipc::wait::WaitError;
 use rsm_ipc::{
     Actuation, CycleTiming, IpcNode, Measurement, PeriodicClock, PlantTruth, Publisher,
-    ServiceNames, Setpoint, WaitStrategy, Waiter, monotonic_now_ns,
+    ServiceNames, Setpoint, Waiter, Wake, monotonic_now_ns,
 };
 use rsm_plant::{Plant, PlantError};
 use serde::{Deserialize, Serialize};
@@ -48,6 +49,11 @@ pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
 pub const LOCKSTEP_ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
 /// Slice of a blocking lockstep wait between liveness and signal checks.
 const LOCKSTEP_SLICE_NS: u64 = 1_000_000;
+/// Pause between looks at the recorder's progress while a lockstep plant waits for it.
+const RECORDER_HOLD_PAUSE: Duration = Duration::from_micros(200);
+/// How long a lockstep plant waits for a recorder that does not catch up before it goes
+/// on without waiting (a recorder stopped or killed; what it loses is counted).
+const RECORDER_HOLD_TIMEOUT_NS: u64 = 5_000_000_000;
 /// Fixed part of the time kept free before a realtime deadline for simulating the period
 /// (wake-up latency of the event wait and the publications after the step).
 pub const STEP_RESERVE_MARGIN_NS: u64 = 20_000;
@@ -87,6 +93,9 @@ pub struct PlantReport {
     /// The wire's counters and times (a `bridge` only).
     #[serde(default)]
     pub wire: Option<crate::hil::bridge::WireReport>,
+    /// Lockstep cycles before which the plant waited for the recorder to catch up.
+    #[serde(default)]
+    pub recorder_holds: u64,
 }
 
 /// Failure of the plant process.
@@ -179,6 +188,13 @@ pub trait PlantLink {
     /// Whether the controller side is known to be gone (its process exited, or the link
     /// said goodbye).
     fn peer_gone(&self) -> bool;
+    /// Lockstep only, before sample `seq` is published: waits while the recorder holds
+    /// fewer than `seq - LOCKSTEP_RECORDER_LAG_CYCLES` cycles (lossless lockstep, see
+    /// [`rsm_ipc::progress`]); returns whether it had to wait. A link without a recorder
+    /// never waits.
+    fn hold_for_recorder(&mut self, _seq: u64) -> bool {
+        false
+    }
     /// Called once when the plant enters the safe state (the link may tell its peer).
     fn on_safe_state(&mut self, _cause: SafeStateCause) {}
 }
@@ -191,19 +207,19 @@ pub struct IpcLink {
     measurements: Publisher<Measurement>,
     truths: Publisher<PlantTruth>,
     timings: Publisher<CycleTiming>,
-    notifier: rsm_ipc::Notifier,
+    wake: Wake,
     actuations: Waiter<Actuation>,
     watch: Option<ProcessWatch>,
     expect_subscribers: usize,
     with_truth: bool,
+    /// Lockstep with a recorder: its progress (lossless lockstep).
+    recorder: Option<RecorderProgress>,
 }
 
 impl IpcLink {
-    /// The ports of the plant role on the services of `setup`'s run id. Realtime: the plant
-    /// waits for actuations by spinning, or by the event of the event strategy. Lockstep: by
-    /// the event, whatever the strategy: blocking frees the CPU for the other process
-    /// (measured on 2 loaded vCPUs, paper-157: event 8.5x real time, spin 0.7-2.5x, spin for
-    /// 20 us then event 4x).
+    /// The ports of the plant role on the services of `setup`'s run id. The plant waits
+    /// for actuations with the run's strategy (`run.wait`; sleep-then-spin spins) and wakes
+    /// the controller with the matching [`Wake`].
     pub fn new(setup: &ProcessSetup, options: &PlantOptions) -> Result<Self, PlantProcessError> {
         Self::for_node(setup, options, Role::Plant.name(), true)
     }
@@ -219,26 +235,23 @@ impl IpcLink {
     ) -> Result<Self, PlantProcessError> {
         let node = IpcNode::new(node_name, ServiceNames::new(setup.run_id.clone()))
             .map_err(IpcError::from)?;
-        let strategy = match (setup.config.run.mode, setup.wait_strategy()) {
-            (RunMode::Lockstep, _) | (RunMode::Realtime, WaitStrategy::Event) => {
-                WaitStrategy::Event
-            }
-            (RunMode::Realtime, WaitStrategy::Spin | WaitStrategy::SleepThenSpin { .. }) => {
-                WaitStrategy::Spin
-            }
-        };
+        let strategy = setup.plant_wait_strategy();
         Ok(Self {
             setpoints: node.publisher().map_err(IpcError::from)?,
             measurements: node.publisher().map_err(IpcError::from)?,
             truths: node.publisher().map_err(IpcError::from)?,
             timings: node.publisher().map_err(IpcError::from)?,
-            notifier: node
-                .notifier(EventDirection::PlantToController)
+            wake: Wake::new(&node, EventDirection::PlantToController, strategy)
                 .map_err(IpcError::from)?,
             actuations: Waiter::<Actuation>::new(&node, strategy).map_err(IpcError::from)?,
             watch: options.controller_pid.map(ProcessWatch::new).transpose()?,
             expect_subscribers: options.expect_subscribers,
             with_truth,
+            recorder: (setup.config.run.mode == RunMode::Lockstep
+                && options.expect_subscribers >= 2)
+                .then(|| RecorderProgress::open(node.names()))
+                .transpose()
+                .map_err(IpcError::from)?,
             node,
         })
     }
@@ -293,9 +306,7 @@ impl PlantLink for IpcLink {
         self.measurements
             .publish(measurement)
             .map_err(IpcError::from)?;
-        if self.notifier.listener_count() > 0 {
-            self.notifier.notify().map_err(IpcError::from)?;
-        }
+        self.wake.wake().map_err(IpcError::from)?;
         Ok(())
     }
 
@@ -319,6 +330,39 @@ impl PlantLink for IpcLink {
 
     fn termination_requested(&self) -> bool {
         self.node.termination_requested()
+    }
+
+    fn hold_for_recorder(&mut self, seq: u64) -> bool {
+        let Some(recorder) = &self.recorder else {
+            return false;
+        };
+        if seq
+            < recorder
+                .cycles()
+                .saturating_add(LOCKSTEP_RECORDER_LAG_CYCLES)
+        {
+            return false;
+        }
+        let start_ns = monotonic_now_ns();
+        loop {
+            std::thread::sleep(RECORDER_HOLD_PAUSE);
+            if seq
+                < recorder
+                    .cycles()
+                    .saturating_add(LOCKSTEP_RECORDER_LAG_CYCLES)
+                || self.node.termination_requested()
+            {
+                return true;
+            }
+            if monotonic_now_ns().saturating_sub(start_ns) > RECORDER_HOLD_TIMEOUT_NS {
+                eprintln!(
+                    "plant: warning: the recorder has not caught up for {} s; lockstep goes on without waiting for it (the samples it loses are counted)",
+                    RECORDER_HOLD_TIMEOUT_NS / 1_000_000_000
+                );
+                self.recorder = None;
+                return true;
+            }
+        }
     }
 
     fn peer_gone(&self) -> bool {
@@ -431,6 +475,9 @@ pub fn run_plant_loop(
         if link.termination_requested() {
             report.interrupted = true;
             break;
+        }
+        if clock.is_none() && link.hold_for_recorder(k) {
+            report.recorder_holds += 1;
         }
         let setpoint = setpoint_at(&setup.scenario, k, period_s);
         t_sample_ns = monotonic_now_ns();

@@ -6,7 +6,7 @@
 //! that writes MCAP. It stops on SIGINT/SIGTERM, or when every publisher is gone, and then
 //! drains its buffers and finishes a complete file.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -95,8 +95,9 @@ pub struct RecorderSummary {
     /// Sequence numbers missing in the streams the plant publishes every cycle (samples
     /// the recorder lost).
     pub lost_samples: u64,
-    /// Sequence numbers missing in the actuations: measurements the controller skipped
-    /// because a newer one had arrived.
+    /// Measurements without an actuation: sequence numbers missing in the actuations
+    /// (the controller skipped a measurement because a newer one had arrived) and those
+    /// after the last actuation (the run's last answer came too late).
     pub unanswered_measurements: u64,
     /// Periods whose MEAS frame the wire lost or delivered too late (a bridge run: the
     /// last `CycleTiming`'s `frames_lost + frames_reordered`). They are missing from every
@@ -110,6 +111,22 @@ pub struct RecorderSummary {
     /// Wire bridge -> board (estimated; zero without a bridge).
     #[serde(default)]
     pub wire_out_us: PercentilesUs,
+}
+
+/// Prefix of the recorder's progress lines on stdout (`progress {json}`, a [`RunProgress`]),
+/// printed with `--progress-interval-ms` for the launcher's status line.
+pub const PROGRESS_PREFIX: &str = "progress ";
+
+/// The run so far, as the recorder sees it: what the terminal status line of `rsm-hil run`
+/// shows.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct RunProgress {
+    /// Cycles closed by the deadline monitor so far.
+    pub cycles: u64,
+    /// Cycles flagged `DEADLINE_MISSED` so far.
+    pub deadline_misses: u64,
+    /// 99th percentile of the turnaround so far, in us (0 before the first answer).
+    pub turnaround_p99_us: f64,
 }
 
 /// Failure of the recorder process.
@@ -156,8 +173,8 @@ pub struct RunStats {
     /// Sequence gaps per stream.
     gaps: HashMap<Stream, u64>,
     last_timing: Option<CycleTiming>,
-    i_ref_by_seq: HashMap<u64, [f64; 2]>,
-    i_true_by_seq: HashMap<u64, [f64; 2]>,
+    i_ref_by_seq: BTreeMap<u64, [f64; 2]>,
+    i_true_by_seq: BTreeMap<u64, [f64; 2]>,
     error_sq_sum: f64,
     error_count: u64,
     last_seq: HashMap<&'static str, u64>,
@@ -186,8 +203,8 @@ impl RunStats {
             wire_out: LatencyHistogram::new(),
             gaps: HashMap::new(),
             last_timing: None,
-            i_ref_by_seq: HashMap::new(),
-            i_true_by_seq: HashMap::new(),
+            i_ref_by_seq: BTreeMap::new(),
+            i_true_by_seq: BTreeMap::new(),
             error_sq_sum: 0.0,
             error_count: 0,
             last_seq: HashMap::new(),
@@ -243,7 +260,10 @@ impl RunStats {
     }
 
     /// The controller's current reference of sample `seq` (paired with the current of
-    /// [`RunStats::current`], whichever comes first).
+    /// [`RunStats::current`], whichever comes first). Each stream comes in `seq` order, so
+    /// a current older than `seq` still waiting has no reference (an unanswered
+    /// measurement) and never will: it is dropped, which bounds the waiting maps over a run
+    /// of any length.
     pub fn current_reference(&mut self, seq: u64, i_ref_dq_a: [f64; 2]) {
         match self.i_true_by_seq.remove(&seq) {
             Some(i) => self.accumulate_error(i_ref_dq_a, i),
@@ -251,6 +271,7 @@ impl RunStats {
                 self.i_ref_by_seq.insert(seq, i_ref_dq_a);
             }
         }
+        drop_older(&mut self.i_true_by_seq, seq);
     }
 
     /// The current of sample `seq` the reference is compared with (the plant's true
@@ -262,12 +283,27 @@ impl RunStats {
                 self.i_true_by_seq.insert(seq, i_dq_a);
             }
         }
+        drop_older(&mut self.i_ref_by_seq, seq);
+    }
+
+    /// Samples waiting for their partner (a test's view of the bound).
+    pub fn unpaired(&self) -> usize {
+        self.i_ref_by_seq.len() + self.i_true_by_seq.len()
     }
 
     fn accumulate_error(&mut self, r: [f64; 2], i: [f64; 2]) {
         let e = (r[0] - i[0]).hypot(r[1] - i[1]);
         self.error_sq_sum += e * e;
         self.error_count += 1;
+    }
+
+    /// The run so far (cycles, misses, turnaround p99).
+    pub fn progress(&self) -> RunProgress {
+        RunProgress {
+            cycles: self.summary.cycles,
+            deadline_misses: self.summary.deadline_misses,
+            turnaround_p99_us: self.turnaround.percentile_ns(0.99) as f64 / 1e3,
+        }
     }
 
     /// Samples with both a current reference and a current (the RMS error's count).
@@ -305,6 +341,15 @@ impl RunStats {
                 _ => s.lost_samples += beyond_wire,
             }
         }
+        // Measurements after the last actuation went unanswered too (a gap counts only
+        // those before it): the run's last measurement when its answer came too late.
+        let last_of = |stream: Stream| self.last_seq.get(stream.name()).copied();
+        if let Some(measured) = last_of(Stream::Measurement) {
+            s.unanswered_measurements += match last_of(Stream::Actuation) {
+                Some(answered) => measured.saturating_sub(answered),
+                None => measured + 1,
+            };
+        }
         s.rms_current_error_a = if self.error_count == 0 {
             0.0
         } else {
@@ -336,11 +381,32 @@ impl Inputs {
 }
 
 /// Runs the recorder of `setup`, writing to `output` (no file if `None`); `on_ready` is
+/// Removes the entries of `waiting` older than `seq`.
+fn drop_older(waiting: &mut BTreeMap<u64, [f64; 2]>, seq: u64) {
+    while let Some((&oldest, _)) = waiting.first_key_value()
+        && oldest < seq
+    {
+        waiting.pop_first();
+    }
+}
+
 /// called once every subscription exists.
 pub fn run_recorder(
     setup: &ProcessSetup,
     output: Option<&Path>,
     on_ready: impl FnOnce(),
+) -> Result<RecorderSummary, RecorderError> {
+    run_recorder_with_progress(setup, output, None, on_ready, |_| {})
+}
+
+/// [`run_recorder`] that also calls `on_progress` with the run so far every
+/// `progress_interval` (never with `None`), from the recorder's own loop.
+pub fn run_recorder_with_progress(
+    setup: &ProcessSetup,
+    output: Option<&Path>,
+    progress_interval: Option<Duration>,
+    on_ready: impl FnOnce(),
+    mut on_progress: impl FnMut(&RunProgress),
 ) -> Result<RecorderSummary, RecorderError> {
     let node = IpcNode::new(
         Role::Recorder.name(),
@@ -360,6 +426,11 @@ pub fn run_recorder(
         Some(path) => Some(create_writer(setup, path)?),
         None => None,
     };
+    // Lockstep: the plant waits for the recorder by this progress (lossless lockstep).
+    let lockstep_progress = (setup.config.run.mode == rsm_config::RunMode::Lockstep)
+        .then(|| rsm_ipc::progress::RecorderProgress::open(node.names()))
+        .transpose()
+        .map_err(IpcError::from)?;
     let warnings = setup.apply_realtime(Role::Recorder)?;
     report_warnings(Role::Recorder, &warnings);
     on_ready();
@@ -367,9 +438,21 @@ pub fn run_recorder(
     let mut stats = RunStats::new();
     let mut seen_any = false;
     let mut last_flush = Instant::now();
+    let mut last_progress = Instant::now();
     let mut idle_since = Instant::now();
     loop {
         let n = drain_all(&inputs, &mut writer, &mut stats)?;
+        if let Some(progress) = &lockstep_progress {
+            // Every stream is drained up to the cycles closed so far (the timings are
+            // drained last in a pass).
+            progress.publish(stats.progress().cycles);
+        }
+        if let Some(interval) = progress_interval
+            && last_progress.elapsed() >= interval
+        {
+            on_progress(&stats.progress());
+            last_progress = Instant::now();
+        }
         if n > 0 {
             seen_any = true;
             idle_since = Instant::now();
@@ -467,8 +550,9 @@ fn drain<T: RecordedSample + Sequenced>(
     Ok(n)
 }
 
-/// The sequence number of a sample.
-trait Sequenced {
+/// The sequence number of a sample (shared with the live view, which decimates by it).
+pub trait Sequenced {
+    /// The sample's `seq`.
     fn seq(&self) -> u64;
 }
 
@@ -489,3 +573,62 @@ sequenced!(
     PlantTruth,
     CycleTiming
 );
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Over a long run where every third measurement goes unanswered (its current never
+    /// gets a reference), the currents waiting for a partner stay bounded, and every
+    /// answered sample is paired exactly once.
+    #[test]
+    fn unanswered_measurements_do_not_accumulate() {
+        let mut stats = RunStats::new();
+        let mut answered = 0;
+        for seq in 0..300_000u64 {
+            stats.current(seq, [1.0, 2.0]);
+            if seq % 3 != 0 {
+                stats.current_reference(seq, [1.0, 2.5]);
+                answered += 1;
+            }
+            assert!(
+                stats.unpaired() <= 2,
+                "seq {seq}: {} waiting",
+                stats.unpaired()
+            );
+        }
+        assert_eq!(stats.current_error_count(), answered);
+    }
+
+    /// A report feeds the references before the currents of the same seq: pairs still form.
+    #[test]
+    fn references_first_still_pair() {
+        let mut stats = RunStats::new();
+        for seq in 0..1000u64 {
+            stats.current_reference(seq, [0.0, 1.0]);
+            stats.current(seq, [0.0, 0.0]);
+        }
+        assert_eq!(stats.current_error_count(), 1000);
+        assert_eq!(stats.unpaired(), 0);
+    }
+}
+
+#[cfg(test)]
+mod unanswered_tests {
+    use super::*;
+    use rsm_ipc::{Actuation, Measurement};
+
+    /// Unanswered measurements are those without an actuation, inside the run (a gap in
+    /// the actuations' seq) and at its end (after the last actuation).
+    #[test]
+    fn trailing_unanswered_measurements_are_counted() {
+        let mut stats = RunStats::new();
+        for seq in 0..10 {
+            stats.count::<Measurement>(seq);
+            if seq != 4 && seq < 8 {
+                stats.count::<Actuation>(seq);
+            }
+        }
+        assert_eq!(stats.finish().unanswered_measurements, 3);
+    }
+}

@@ -87,15 +87,29 @@ impl ProcessSetup {
         (self.config.run.period_s() * 1e9).round() as u64
     }
 
-    /// The wait strategy of `[run.controller_wait]`.
+    /// The wait strategy of the controller in the run's mode (`[run.wait]`).
     pub fn wait_strategy(&self) -> WaitStrategy {
-        let wait = &self.config.run.controller_wait;
-        match wait.strategy {
-            rsm_config::WaitStrategy::Spin => WaitStrategy::Spin,
+        let wait = &self.config.run.wait;
+        match wait.strategy(self.config.run.mode) {
+            rsm_config::WaitStrategy::Yield => WaitStrategy::Yield,
+            rsm_config::WaitStrategy::Futex => WaitStrategy::Futex {
+                spin_ns: (wait.futex_spin_s * 1e9).round() as u64,
+            },
             rsm_config::WaitStrategy::Event => WaitStrategy::Event,
+            rsm_config::WaitStrategy::Spin => WaitStrategy::Spin,
             rsm_config::WaitStrategy::SleepSpin => WaitStrategy::SleepThenSpin {
                 margin_ns: (wait.spin_margin_s * 1e9).round() as u64,
             },
+        }
+    }
+
+    /// The wait strategy of the plant side (plant or bridge) for the actuations: the
+    /// controller's, but sleep-then-spin spins (the plant knows no expected instant of an
+    /// actuation before its own deadline).
+    pub fn plant_wait_strategy(&self) -> WaitStrategy {
+        match self.wait_strategy() {
+            WaitStrategy::SleepThenSpin { .. } => WaitStrategy::Spin,
+            other => other,
         }
     }
 
@@ -105,23 +119,46 @@ impl ProcessSetup {
     /// thread's affinity set.
     pub fn apply_realtime(&self, role: Role) -> Result<Vec<RealtimeWarning>, SetupError> {
         let rt = &self.config.run.realtime;
-        let cpus = match role {
-            Role::Plant => &rt.plant_cpus,
-            Role::Controller => &rt.controller_cpus,
-            Role::Recorder => &rt.recorder_cpus,
-        };
+        let allowed = rsm_ipc::realtime::allowed_cpus();
+        let cpus = placed_cpus(rt, role, allowed.as_deref());
         let real_time = role != Role::Recorder;
         let options = RealtimeOptions {
             fifo_priority: (real_time && rt.sched_fifo_priority > 0)
                 .then(|| i32::try_from(rt.sched_fifo_priority).unwrap_or(i32::MAX)),
             lock_memory: real_time && rt.mlockall,
-            cpus: cpus.clone(),
+            cpus,
             timer_slack_ns: real_time.then_some(1),
         };
         rsm_ipc::realtime::apply(&options).map_err(|source| SetupError::Realtime {
             config: self.config.file().to_path_buf(),
             source,
         })
+    }
+}
+
+/// The CPUs `role` runs on: its `[run.realtime]` list, or with the `shared_cpu` placement
+/// and an empty list, from the CPUs the process may use (`allowed`, at least 2): the
+/// highest one for plant and controller (their hand-off stays on one CPU), the others for
+/// the recorder. Empty: no pinning.
+pub fn placed_cpus(
+    rt: &rsm_config::RealtimeConfig,
+    role: Role,
+    allowed: Option<&[usize]>,
+) -> Vec<usize> {
+    let listed = match role {
+        Role::Plant => &rt.plant_cpus,
+        Role::Controller => &rt.controller_cpus,
+        Role::Recorder => &rt.recorder_cpus,
+    };
+    if !listed.is_empty() || rt.placement == rsm_config::Placement::None {
+        return listed.clone();
+    }
+    match allowed.and_then(<[usize]>::split_last) {
+        Some((&shared, others)) if !others.is_empty() => match role {
+            Role::Plant | Role::Controller => vec![shared],
+            Role::Recorder => others.to_vec(),
+        },
+        _ => Vec::new(),
     }
 }
 
@@ -169,6 +206,12 @@ pub enum IpcError {
     /// A waiting subscriber could not be created.
     #[error(transparent)]
     Waiter(#[from] rsm_ipc::wait::WaiterCreateError),
+    /// A shared-memory file of the run (doorbell, recorder progress) could not be opened.
+    #[error(transparent)]
+    SharedMemory(#[from] rsm_ipc::doorbell::DoorbellError),
+    /// The wake-up of a stream could not be created.
+    #[error(transparent)]
+    Wake(#[from] rsm_ipc::wait::WakeCreateError),
     /// An event port could not be created.
     #[error(transparent)]
     EventPort(#[from] rsm_ipc::services::EventPortCreateError),
@@ -184,4 +227,39 @@ pub enum IpcError {
     /// Notifying failed.
     #[error(transparent)]
     Notify(#[from] rsm_ipc::services::NotifyError),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rsm_config::{Placement, RealtimeConfig};
+
+    /// Shared CPU: plant and controller on the highest allowed CPU, the recorder on the
+    /// rest; a list wins over the placement; one CPU or `none`: no pinning.
+    #[test]
+    fn shared_cpu_placement() {
+        let rt = RealtimeConfig::default();
+        let allowed = [0, 2, 5];
+        assert_eq!(placed_cpus(&rt, Role::Plant, Some(&allowed)), vec![5]);
+        assert_eq!(placed_cpus(&rt, Role::Controller, Some(&allowed)), vec![5]);
+        assert_eq!(placed_cpus(&rt, Role::Recorder, Some(&allowed)), vec![0, 2]);
+        assert!(placed_cpus(&rt, Role::Plant, Some(&[3])).is_empty());
+        assert!(placed_cpus(&rt, Role::Recorder, Some(&[3])).is_empty());
+        assert!(placed_cpus(&rt, Role::Plant, None).is_empty());
+        let listed = RealtimeConfig {
+            controller_cpus: vec![0],
+            ..RealtimeConfig::default()
+        };
+        assert_eq!(
+            placed_cpus(&listed, Role::Controller, Some(&allowed)),
+            vec![0]
+        );
+        assert_eq!(placed_cpus(&listed, Role::Plant, Some(&allowed)), vec![5]);
+        let none = RealtimeConfig {
+            placement: Placement::None,
+            ..RealtimeConfig::default()
+        };
+        assert!(placed_cpus(&none, Role::Plant, Some(&allowed)).is_empty());
+        assert!(placed_cpus(&none, Role::Recorder, Some(&allowed)).is_empty());
+    }
 }

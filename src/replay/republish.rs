@@ -36,12 +36,13 @@ use std::time::Duration;
 use rsm_ipc::clock::sleep_until_ns;
 use rsm_ipc::names::EventDirection;
 use rsm_ipc::services::{
-    EventPortCreateError, NodeCreateError, NotifyError, PublishError, PublisherCreateError,
-    ReceiveError, SubscriberCreateError,
+    NodeCreateError, NotifyError, PublishError, PublisherCreateError, ReceiveError,
+    SubscriberCreateError,
 };
+use rsm_ipc::wait::WakeCreateError;
 use rsm_ipc::{
-    Actuation, ControllerState, IpcNode, Measurement, Notifier, Publisher, RunId, ServiceNames,
-    Setpoint, Stream, Subscriber, SubscriberRole, monotonic_now_ns,
+    Actuation, ControllerState, IpcNode, Measurement, Publisher, RunId, ServiceNames, Setpoint,
+    Stream, Subscriber, SubscriberRole, Wake, monotonic_now_ns,
 };
 use rsm_recordings::writer::{CreateError, FinishError, WriteError};
 use rsm_recordings::{RecordingInfo, RecordingWriter, WriterOptions, WrittenCounts};
@@ -117,9 +118,9 @@ pub enum RepublishError {
     /// A subscriber could not be created.
     #[error(transparent)]
     Subscriber(#[from] SubscriberCreateError),
-    /// The event notifier could not be created.
+    /// The wake-up of the controller (event notifier and doorbell) could not be created.
     #[error(transparent)]
-    Event(#[from] EventPortCreateError),
+    Wake(#[from] WakeCreateError),
     /// Publishing failed.
     #[error(transparent)]
     Publish(#[from] PublishError),
@@ -202,7 +203,7 @@ const LAST_ANSWER_WAIT_NS: u64 = 200_000_000;
 struct Ports {
     setpoints: Publisher<Setpoint>,
     measurements: Publisher<Measurement>,
-    notifier: Notifier,
+    wake: Wake,
     actuations: Subscriber<Actuation>,
 }
 
@@ -225,7 +226,8 @@ pub fn republish(
     let ports = Ports {
         setpoints: node.publisher::<Setpoint>()?,
         measurements: node.publisher::<Measurement>()?,
-        notifier: node.notifier(EventDirection::PlantToController)?,
+        // The controller's strategy is its own configuration's: wake both ways.
+        wake: Wake::both(&node, EventDirection::PlantToController)?,
         // A deep buffer: in the paced mode the answers are drained between publications, and
         // a one-sample buffer would let answer k+1 overwrite answer k before it is counted.
         actuations: node.subscriber::<Actuation>(SubscriberRole::Recorder)?,
@@ -315,7 +317,7 @@ fn publish_all(
             ports.setpoints.publish(setpoint)?;
         }
         ports.measurements.publish(measurement)?;
-        ports.notifier.notify()?;
+        ports.wake.wake()?;
         if options.pacing == Pacing::AsFastAsPossible {
             let deadline = monotonic_now_ns().saturating_add(timeout_ns);
             wait_for_answer(&ports.actuations, &mut answered, measurement.seq, deadline)?;

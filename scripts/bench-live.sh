@@ -1,0 +1,105 @@
+#!/usr/bin/env bash
+# Live-view benchmark (issue 14): the default scenario, realtime at 4 kHz for DURATION
+# seconds (default 60), one run after the other:
+#   - without --live (the reference),
+#   - with --live and no client,
+#   - with --live and a client reading every message of every channel,
+#   - with --live and a stalled client (subscribes to every channel, never reads).
+# Prints one Markdown table row per run: cycles, deadline misses (and per 100k cycles),
+# turnaround p50/p99/p99.9/max, messages the client read, the live process's peak RssAnon,
+# and the load average at the start of the run (the VM is shared: read the rows together).
+# As scripts/bench-realtime.sh it raises run.max_consecutive_misses to 1000000, so a host
+# stall is counted and survived.
+#
+#   scripts/bench-live.sh             # 4 runs of 60 s
+#   DURATION=20 scripts/bench-live.sh
+#
+# Needs the virtual environment of scripts/setup-python.sh (websockets) for the client.
+# Builds the release binaries first (BUILD=0: uses those in target/release). Recordings go to a temporary directory (removed at the
+# end).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+duration="${DURATION:-60}"
+if [ "${BUILD:-1}" != 0 ]; then
+  cargo build --release --quiet --bin rsm-hil --bin plant --bin controller --bin recorder --bin live
+fi
+bin="${CARGO_TARGET_DIR:-target}/release/rsm-hil"
+python=.venv/bin/python
+client=tests/live_client.py
+scratch="$(mktemp -d)"
+client_pid=""
+cleanup() {
+  if [ -n "$client_pid" ]; then kill "$client_pid" 2>/dev/null || true; fi
+  rm -rf "$scratch"
+}
+trap cleanup EXIT
+config="$scratch/config.toml"
+"$bin" config check config/default.toml |
+  sed -e "s/^max_consecutive_misses = .*/max_consecutive_misses = 1000000/" >"$config"
+port="$("$python" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
+url="ws://127.0.0.1:$port"
+
+echo "| live view | cycles | misses | per 100k | p50 us | p99 us | p99.9 us | max us | messages read | live RssAnon peak MB | load avg |"
+echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+for case in off none reader stalled; do
+  live_args=()
+  client_pid=""
+  : >"$scratch/client.out"
+  if [ "$case" != off ]; then live_args=(--live "127.0.0.1:$port"); fi
+  case "$case" in
+    reader)
+      "$python" "$client" read "$url" >"$scratch/client.out" 2>/dev/null &
+      client_pid=$!
+      ;;
+    stalled)
+      "$python" "$client" stall "$url" "$scratch/ready" >/dev/null 2>&1 &
+      client_pid=$!
+      ;;
+  esac
+  if [ -n "$client_pid" ]; then
+    # The client prints `connecting` once Python has started; give it that head start.
+    sleep 1
+  fi
+  load="$(cut -d' ' -f1 /proc/loadavg)"
+  "$bin" run --config "$config" --mode realtime --duration "$duration" \
+    --record "$scratch/run.mcap" --json "${live_args[@]}" \
+    >"$scratch/summary" 2>"$scratch/stderr" &
+  run_pid=$!
+  # The live process's peak RssAnon (its own memory), sampled every 0.5 s.
+  peak_kb=0
+  while kill -0 "$run_pid" 2>/dev/null; do
+    live_pid="$(pgrep -P "$run_pid" -x live || true)"
+    if [ -n "$live_pid" ]; then
+      kb="$(awk '/^RssAnon:/ {print $2}' "/proc/$live_pid/status" 2>/dev/null || echo 0)"
+      if [ -n "$kb" ] && [ "$kb" -gt "$peak_kb" ]; then peak_kb="$kb"; fi
+    fi
+    sleep 0.5
+  done
+  wait "$run_pid" || {
+    echo "run failed ($case):" >&2
+    cat "$scratch/stderr" >&2
+    exit 1
+  }
+  if [ -n "$client_pid" ]; then
+    if [ "$case" = stalled ]; then kill "$client_pid" 2>/dev/null || true; fi
+    wait "$client_pid" 2>/dev/null || true
+    client_pid=""
+  fi
+  rm -f "$scratch/run.mcap" "$scratch/ready"
+  "$python" - "$case" "$load" "$peak_kb" "$scratch/summary" "$scratch/client.out" <<'PY'
+import json, sys
+case, load, peak_kb, summary_path, client_path = sys.argv[1:6]
+s = json.loads(open(summary_path).read().strip().splitlines()[-1])
+t = s["turnaround_us"]
+per_100k = s["deadline_misses"] * 1e5 / max(s["cycles"], 1)
+label = {"off": "off (no --live)", "none": "--live, no client",
+         "reader": "--live, client reading", "stalled": "--live, stalled client"}[case]
+read = "-"
+lines = open(client_path).read().strip().splitlines()
+if case == "reader" and lines:
+    read = str(json.loads(lines[-1])["frames"])
+rss = "-" if case == "off" else f"{int(peak_kb) / 1024:.1f}"
+print(f"| {label} | {s['cycles']} | {s['deadline_misses']} | {per_100k:.0f} | "
+      f"{t['p50']:.1f} | {t['p99']:.1f} | {t['p999']:.1f} | {t['max']:.0f} | {read} | {rss} | {load} |")
+PY
+done

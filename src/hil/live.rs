@@ -1,0 +1,461 @@
+//! The live view: every stream of a run (or of a recording) served over the Foxglove
+//! WebSocket protocol with the `foxglove` crate, as the same channels as the recording:
+//! topic `/<stream>`, schema `rsm_hil/msg/<Type>` (`ros2msg`), message encoding `cdr`,
+//! channel metadata `type_name`, and the message bytes of
+//! [`rsm_recordings::schema::encode_message`], the one encoding the recording writer uses.
+//! So one Foxglove layout (`docs/foxglove-layout.json`) serves live runs and recordings.
+//!
+//! # The `live` process
+//!
+//! It subscribes to every stream as the recorder does (deep buffers, [`SubscriberRole::Recorder`];
+//! it takes the spare subscriber slot of each service, `rsm_ipc::services::MAX_SUBSCRIBERS`),
+//! so the real-time processes never wait for it: a publisher discards the oldest sample of a
+//! full buffer. It runs with normal scheduling, on the recorder's CPUs
+//! (`run.realtime.recorder_cpus`, or the placement's choice for the recorder) or, if plant or
+//! controller have CPU lists, off theirs ([`live_cpus`]); the server's threads inherit that
+//! affinity.
+//!
+//! # Bounded per client, nothing encoded without a client
+//!
+//! The foxglove server queues the messages of each client in a bounded queue of
+//! [`LIVE_BACKLOG_MESSAGES`] messages and drops the *oldest* when it is full (its
+//! `message_backlog_size`; a stalled client loses messages, it never blocks this loop or
+//! grows its memory). A message is encoded only when its channel has a subscribed client
+//! (`RawChannel::has_sinks`, which the server sets on a client's `subscribe`), so without
+//! a client the process only drains its buffers.
+//!
+//! # Protocol
+//!
+//! The foxglove 0.30 server speaks the subprotocols `foxglove.sdk.v1` and
+//! `foxglove.sdk.v1.1`; a client that offers neither (e.g. only the older
+//! `foxglove.websocket.v1`) gets HTTP 400 `Missing expected sec-websocket-protocol header`.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use foxglove::{Context, FoxgloveError, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use rsm_ipc::{
+    Actuation, ControllerState, CycleTiming, IpcNode, Measurement, PlantTruth, ServiceNames,
+    Setpoint, Stream, Subscriber, SubscriberRole, monotonic_now_ns,
+};
+use rsm_recordings::schema::{
+    MESSAGE_ENCODING, SCHEMA_ENCODING, TYPE_NAME_KEY, encode_message, stream_schema, topic,
+};
+use rsm_recordings::{RecordedSample, Recording};
+use serde::{Deserialize, Serialize};
+
+use crate::hil::recorder::Sequenced;
+use crate::hil::setup::{IpcError, ProcessSetup, SetupError};
+
+/// Default address of the live view.
+pub const DEFAULT_LIVE_ADDRESS: &str = "127.0.0.1:8765";
+/// Messages the server queues per client before it drops the oldest (its
+/// `message_backlog_size`): 4096 messages are 0.17 s of a 4 kHz run's six streams, and at
+/// most about 1 MB per client (a queued message is its frame of at most 197 bytes in its
+/// own allocation).
+pub const LIVE_BACKLOG_MESSAGES: usize = 4096;
+/// Name of the live process (binary and iceoryx2 node).
+pub const LIVE_NAME: &str = "live";
+/// Prefix of the live process's report on stderr (the launcher owns its stdout).
+pub const LIVE_REPORT_PREFIX: &str = "live: report ";
+
+/// Pause of the live process when every buffer is empty.
+const IDLE_PAUSE: Duration = Duration::from_micros(500);
+/// Idle time after which it checks whether every publisher is gone.
+const IDLE_CHECK: Duration = Duration::from_millis(100);
+/// How long stopping waits for the server's connections to close.
+const SHUTDOWN_WAIT: Duration = Duration::from_secs(1);
+/// How long a replay keeps the server up after its last message, so the queues drain.
+const REPLAY_LINGER: Duration = Duration::from_millis(500);
+
+/// The Foxglove app's address that opens the live view at `address`.
+pub fn app_url(address: SocketAddr) -> String {
+    format!("https://app.foxglove.dev/?ds=foxglove-websocket&ds.url=ws://{address}")
+}
+
+/// Failure of the live view.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    /// The process could not be set up.
+    #[error(transparent)]
+    Setup(#[from] SetupError),
+    /// An iceoryx2 operation failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The WebSocket server could not be started or a channel could not be created.
+    #[error("live view at {address}: {source}")]
+    Server {
+        /// The address.
+        address: SocketAddr,
+        /// The reason.
+        #[source]
+        source: FoxgloveError,
+    },
+    /// `--live-decimate 0`.
+    #[error("--live-decimate must be at least 1")]
+    Decimate,
+}
+
+/// What the live view did (printed on stderr at the end, after [`LIVE_REPORT_PREFIX`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct LiveReport {
+    /// Samples taken from the streams (or the recording).
+    pub samples: u64,
+    /// Messages encoded and handed to the server (only for channels a client subscribed to).
+    pub messages_encoded: u64,
+}
+
+/// The six channels of the live view on one WebSocket server.
+pub struct LiveServer {
+    address: SocketAddr,
+    /// The server's context; the channels belong to it.
+    _context: Arc<Context>,
+    server: Option<foxglove::WebSocketServerHandle>,
+    channels: Vec<(Stream, Arc<RawChannel>)>,
+    decimate: u64,
+    buffer: Vec<u8>,
+    report: LiveReport,
+}
+
+impl LiveServer {
+    /// Starts the server on `address` (port 0: a free port, see [`LiveServer::address`]) with
+    /// a channel per stream; sends every `decimate`-th sample (by `seq`).
+    pub fn start(address: SocketAddr, decimate: u64) -> Result<Self, LiveError> {
+        if decimate == 0 {
+            return Err(LiveError::Decimate);
+        }
+        let server_error = |source| LiveError::Server { address, source };
+        let context = Context::new();
+        let mut channels = Vec::with_capacity(Stream::ALL.len());
+        for stream in Stream::ALL {
+            let schema = stream_schema(stream);
+            let channel = context
+                .channel_builder(topic(stream))
+                .message_encoding(MESSAGE_ENCODING)
+                .schema(Schema::new(
+                    schema.schema_name,
+                    SCHEMA_ENCODING,
+                    schema.schema_text.into_bytes(),
+                ))
+                .add_metadata(TYPE_NAME_KEY, schema.type_name)
+                .build_raw()
+                .map_err(server_error)?;
+            channels.push((stream, channel));
+        }
+        let server = WebSocketServer::new()
+            .context(&context)
+            .name("rsm-hil")
+            .bind(address.ip().to_string(), address.port())
+            .message_backlog_size(LIVE_BACKLOG_MESSAGES)
+            .start_blocking()
+            .map_err(server_error)?;
+        let address = SocketAddr::new(address.ip(), server.port());
+        Ok(Self {
+            address,
+            _context: context,
+            server: Some(server),
+            channels,
+            decimate,
+            buffer: Vec::with_capacity(256),
+            report: LiveReport::default(),
+        })
+    }
+
+    /// The address the server listens on.
+    pub fn address(&self) -> SocketAddr {
+        self.address
+    }
+
+    /// Connected clients.
+    pub fn client_count(&self) -> usize {
+        self.server.as_ref().map_or(0, |s| s.client_count())
+    }
+
+    /// Whether a client subscribes to at least one channel.
+    pub fn has_subscribers(&self) -> bool {
+        self.channels.iter().any(|(_, c)| c.has_sinks())
+    }
+
+    /// Sends `sample` with `log_time_ns` to the clients subscribed to its channel (nothing
+    /// is encoded without one, or for a sample the decimation skips).
+    pub fn send<T: RecordedSample + Sequenced>(&mut self, sample: &T, log_time_ns: u64) {
+        self.report.samples += 1;
+        if !sample.seq().is_multiple_of(self.decimate) {
+            return;
+        }
+        let Some((_, channel)) = self.channels.iter().find(|(s, _)| *s == T::STREAM) else {
+            return;
+        };
+        if !channel.has_sinks() {
+            return;
+        }
+        self.buffer.clear();
+        encode_message(sample, &mut self.buffer);
+        channel.log_with_meta(
+            &self.buffer,
+            PartialMetadata {
+                log_time: Some(log_time_ns),
+            },
+        );
+        self.report.messages_encoded += 1;
+    }
+
+    /// What was sent so far.
+    pub fn report(&self) -> LiveReport {
+        self.report
+    }
+
+    /// Stops the server (clients are disconnected) and returns the report.
+    pub fn stop(mut self) -> LiveReport {
+        if let Some(server) = self.server.take() {
+            // The server closes every connection; a stalled client could hold its task up,
+            // so the wait is bounded (the process ends anyway).
+            let shutdown = server.stop();
+            let (done_tx, done_rx) = std::sync::mpsc::channel();
+            std::thread::spawn(move || {
+                shutdown.wait_blocking();
+                let _ = done_tx.send(());
+            });
+            let _ = done_rx.recv_timeout(SHUTDOWN_WAIT);
+        }
+        self.report
+    }
+}
+
+/// The CPUs of the live process: `run.realtime.recorder_cpus` if set; otherwise, when the
+/// controller (or the plant) is pinned, the allowed CPUs without the controller's and the
+/// plant's (without the controller's only, if that leaves none); otherwise the placement's
+/// choice for the recorder ([`crate::hil::setup::placed_cpus`]).
+pub fn live_cpus(rt: &rsm_config::RealtimeConfig) -> Vec<usize> {
+    if !rt.recorder_cpus.is_empty() {
+        return rt.recorder_cpus.clone();
+    }
+    if rt.controller_cpus.is_empty() && rt.plant_cpus.is_empty() {
+        // The placement's choice for the recorder (`shared_cpu`: off plant and controller).
+        return crate::hil::setup::placed_cpus(
+            rt,
+            crate::hil::setup::Role::Recorder,
+            rsm_ipc::realtime::allowed_cpus().as_deref(),
+        );
+    }
+    let allowed = rsm_ipc::realtime::allowed_cpus().unwrap_or_default();
+    let off = |busy: &[&Vec<usize>]| -> Vec<usize> {
+        allowed
+            .iter()
+            .copied()
+            .filter(|c| busy.iter().all(|b| !b.contains(c)))
+            .collect()
+    };
+    let free = off(&[&rt.controller_cpus, &rt.plant_cpus]);
+    if free.is_empty() {
+        off(&[&rt.controller_cpus])
+    } else {
+        free
+    }
+}
+
+/// The live process's subscriptions.
+struct Inputs {
+    measurements: Subscriber<Measurement>,
+    setpoints: Subscriber<Setpoint>,
+    actuations: Subscriber<Actuation>,
+    states: Subscriber<ControllerState>,
+    truths: Subscriber<PlantTruth>,
+    timings: Subscriber<CycleTiming>,
+}
+
+impl Inputs {
+    fn publishers(&self) -> usize {
+        self.measurements.publisher_count()
+            + self.setpoints.publisher_count()
+            + self.actuations.publisher_count()
+            + self.states.publisher_count()
+            + self.truths.publisher_count()
+            + self.timings.publisher_count()
+    }
+
+    /// Takes every waiting sample of every stream into `live`; returns how many.
+    fn drain_into(&self, live: &mut LiveServer) -> Result<usize, IpcError> {
+        Ok(drain(&self.setpoints, live)?
+            + drain(&self.measurements, live)?
+            + drain(&self.actuations, live)?
+            + drain(&self.states, live)?
+            + drain(&self.truths, live)?
+            + drain(&self.timings, live)?)
+    }
+}
+
+fn drain<T: RecordedSample + Sequenced>(
+    subscriber: &Subscriber<T>,
+    live: &mut LiveServer,
+) -> Result<usize, IpcError> {
+    let mut n = 0;
+    while let Some(sample) = subscriber.receive().map_err(IpcError::from)? {
+        live.send(&sample, monotonic_now_ns());
+        n += 1;
+    }
+    Ok(n)
+}
+
+/// Runs the live process of `setup`: subscribes, pins itself ([`live_cpus`]), starts the
+/// server on `address`, calls `on_ready` with the address it listens on, and serves until
+/// SIGINT/SIGTERM or until every publisher is gone.
+pub fn run_live(
+    setup: &ProcessSetup,
+    address: SocketAddr,
+    decimate: u64,
+    on_ready: impl FnOnce(SocketAddr),
+) -> Result<LiveReport, LiveError> {
+    let node =
+        IpcNode::new(LIVE_NAME, ServiceNames::new(setup.run_id.clone())).map_err(IpcError::from)?;
+    let role = SubscriberRole::Recorder;
+    let inputs = Inputs {
+        measurements: node.subscriber(role).map_err(IpcError::from)?,
+        setpoints: node.subscriber(role).map_err(IpcError::from)?,
+        actuations: node.subscriber(role).map_err(IpcError::from)?,
+        states: node.subscriber(role).map_err(IpcError::from)?,
+        truths: node.subscriber(role).map_err(IpcError::from)?,
+        timings: node.subscriber(role).map_err(IpcError::from)?,
+    };
+    // Normal scheduling, no locked memory; the affinity before the server's threads exist,
+    // so they inherit it.
+    let options = rsm_ipc::realtime::RealtimeOptions {
+        cpus: live_cpus(&setup.config.run.realtime),
+        ..Default::default()
+    };
+    let warnings = rsm_ipc::realtime::apply(&options).map_err(|source| SetupError::Realtime {
+        config: setup.config.file().to_path_buf(),
+        source,
+    })?;
+    for w in &warnings {
+        eprintln!("{LIVE_NAME}: warning: {w}");
+    }
+    let mut live = LiveServer::start(address, decimate)?;
+    on_ready(live.address());
+
+    let mut seen_any = false;
+    let mut idle_since = Instant::now();
+    loop {
+        let n = inputs.drain_into(&mut live)?;
+        if n > 0 {
+            seen_any = true;
+            idle_since = Instant::now();
+        }
+        if node.termination_requested() {
+            break;
+        }
+        if n == 0 {
+            if seen_any && idle_since.elapsed() > IDLE_CHECK {
+                if inputs.publishers() > 0 {
+                    node.cleanup_dead_nodes();
+                }
+                if inputs.publishers() == 0 {
+                    break;
+                }
+                idle_since = Instant::now();
+            }
+            std::thread::sleep(IDLE_PAUSE);
+        }
+    }
+    while inputs.drain_into(&mut live)? > 0 {}
+    Ok(live.stop())
+}
+
+/// One message of a recording on its way to the live view.
+struct Pending<'a> {
+    log_time_ns: u64,
+    send: Box<dyn FnOnce(&mut LiveServer) + 'a>,
+}
+
+/// The messages of `T`'s stream, in file order, each as a sending step.
+fn stream_steps<'a, T: RecordedSample + Sequenced + 'a>(
+    recording: &'a Recording,
+) -> Box<dyn Iterator<Item = Pending<'a>> + 'a> {
+    Box::new(recording.recorded::<T>().map(|r| Pending {
+        log_time_ns: r.log_time_ns,
+        send: Box::new(move |live: &mut LiveServer| live.send(&r.sample, r.log_time_ns)),
+    }))
+}
+
+/// The sending steps of one stream, with a look at the next.
+type Steps<'a> = std::iter::Peekable<Box<dyn Iterator<Item = Pending<'a>> + 'a>>;
+
+/// Messages of a recording, all streams merged in log-time order.
+fn merged_messages(recording: &Recording) -> impl Iterator<Item = Pending<'_>> {
+    let mut streams: Vec<Steps<'_>> = vec![
+        stream_steps::<Setpoint>(recording).peekable(),
+        stream_steps::<Measurement>(recording).peekable(),
+        stream_steps::<Actuation>(recording).peekable(),
+        stream_steps::<ControllerState>(recording).peekable(),
+        stream_steps::<PlantTruth>(recording).peekable(),
+        stream_steps::<CycleTiming>(recording).peekable(),
+    ];
+    std::iter::from_fn(move || {
+        let next = streams
+            .iter_mut()
+            .enumerate()
+            .filter_map(|(i, s)| s.peek().map(|p| (p.log_time_ns, i)))
+            .min()?;
+        streams.get_mut(next.1).and_then(Iterator::next)
+    })
+}
+
+/// Messages in a recording (all streams).
+pub fn message_count(recording: &Recording) -> u64 {
+    Stream::ALL.iter().map(|&s| recording.count(s) as u64).sum()
+}
+
+/// Serves `recording` on `live` at `speed` times its log times (messages in log-time order,
+/// each with its recorded log time). With `wait_for_client` it starts once a client
+/// subscribes to a channel, or stops at once when `stop` turns true. `on_progress` gets the
+/// messages sent so far (every 100 ms).
+pub fn serve_recording(
+    live: &mut LiveServer,
+    recording: &Recording,
+    speed: f64,
+    wait_for_client: bool,
+    stop: &dyn Fn() -> bool,
+    on_progress: &mut dyn FnMut(u64),
+) {
+    if wait_for_client {
+        while !live.has_subscribers() {
+            if stop() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        // Let the client subscribe to the rest of the channels it asked for.
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let speed = if speed.is_finite() && speed > 0.0 {
+        speed
+    } else {
+        1.0
+    };
+    let start = Instant::now();
+    let mut first_log_time = None;
+    let mut sent = 0;
+    let mut last_progress = Instant::now();
+    for message in merged_messages(recording) {
+        let t0 = *first_log_time.get_or_insert(message.log_time_ns);
+        let due =
+            Duration::from_secs_f64(message.log_time_ns.saturating_sub(t0) as f64 / 1e9 / speed);
+        if let Some(ahead) = due.checked_sub(start.elapsed())
+            && ahead > Duration::from_millis(1)
+        {
+            std::thread::sleep(ahead);
+        }
+        if stop() {
+            break;
+        }
+        (message.send)(live);
+        sent += 1;
+        if last_progress.elapsed() > Duration::from_millis(100) {
+            on_progress(sent);
+            last_progress = Instant::now();
+        }
+    }
+    on_progress(sent);
+    std::thread::sleep(REPLAY_LINGER);
+}

@@ -1,0 +1,220 @@
+#!/usr/bin/env python3
+"""A Foxglove WebSocket client for the live-view tests (tests/live_view.rs).
+
+Speaks the protocol the foxglove 0.30 server serves (subprotocol `foxglove.sdk.v1`): JSON
+`serverInfo` and `advertise`, a `subscribe` to every advertised channel, binary message data
+(opcode 0x01, u32 subscription id, u64 log time, payload; little-endian).
+
+Modes (each prints one JSON object on stdout):
+  collect URL OUT      subscribe to every channel, keep every message until the server closes
+                       the connection, write them to OUT (JSON)
+  read URL             subscribe to every channel, read and count every message until the
+                       server closes the connection (the benchmark's reading client)
+  stall URL READY      subscribe to every channel, touch READY, then never read again
+  refused URL PROTO    connect offering only the subprotocol PROTO; report the server's answer
+  compare OUT MCAP     decode every collected message with mcap_ros2's decoder (the one that
+                       validates recordings, scripts/validate_mcap.py) and compare its bytes
+                       with the recorded message of the same channel and sequence number
+Run it with the virtual environment of scripts/setup-python.sh (websockets, mcap,
+mcap-ros2-support).
+"""
+
+import json
+import os
+import struct
+import sys
+import time
+
+SUBPROTOCOL = "foxglove.sdk.v1"
+OP_MESSAGE_DATA = 0x01
+CHANNELS = 6
+
+
+def connect(url, subprotocol, timeout_s):
+    """Connects, retrying until the server listens (the test starts the client first)."""
+    from websockets.sync.client import connect as ws_connect
+
+    # The test starts the run once the client is this far (Python and its imports are slow).
+    print("connecting", flush=True)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return ws_connect(url, subprotocols=[subprotocol], max_size=None, open_timeout=5)
+        except (ConnectionRefusedError, OSError):
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.005)
+
+
+def subscribe_all(ws):
+    """Reads serverInfo and advertisements until every channel is known; subscribes."""
+    channels = {}
+    server_info = None
+    while len(channels) < CHANNELS:
+        msg = ws.recv(timeout=30)
+        if isinstance(msg, bytes):
+            continue
+        obj = json.loads(msg)
+        if obj.get("op") == "serverInfo":
+            server_info = obj
+        elif obj.get("op") == "advertise":
+            for ch in obj["channels"]:
+                channels[ch["id"]] = ch
+    subs = [{"id": i + 1, "channelId": cid} for i, cid in enumerate(sorted(channels))]
+    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+    by_sub = {s["id"]: channels[s["channelId"]] for s in subs}
+    return server_info, channels, by_sub
+
+
+def collect(url, out):
+    ws = connect(url, SUBPROTOCOL, 120)
+    server_info, channels, by_sub = subscribe_all(ws)
+    raw = []
+    try:
+        while True:
+            msg = ws.recv()
+            if isinstance(msg, bytes):
+                raw.append(msg)
+    except Exception:  # the server closed the connection at the end of the run
+        pass
+    messages = {}
+    bad_frames = 0
+    for frame in raw:
+        if len(frame) < 13 or frame[0] != OP_MESSAGE_DATA:
+            bad_frames += 1
+            continue
+        sub_id, log_time = struct.unpack_from("<IQ", frame, 1)
+        ch = by_sub.get(sub_id)
+        if ch is None:
+            bad_frames += 1
+            continue
+        messages.setdefault(ch["topic"], []).append([log_time, frame[13:].hex()])
+    with open(out, "w") as f:
+        json.dump(
+            {
+                "subprotocol": ws.subprotocol,
+                "server_name": (server_info or {}).get("name"),
+                "channels": list(channels.values()),
+                "messages": messages,
+                "bad_frames": bad_frames,
+            },
+            f,
+        )
+    print(json.dumps({"frames": len(raw), "bad_frames": bad_frames}))
+
+
+def read(url):
+    ws = connect(url, SUBPROTOCOL, 120)
+    subscribe_all(ws)
+    frames = 0
+    try:
+        while True:
+            if isinstance(ws.recv(), bytes):
+                frames += 1
+    except Exception:  # the server closed the connection at the end of the run
+        pass
+    print(json.dumps({"frames": frames}))
+
+
+def stall(url, ready):
+    ws = connect(url, SUBPROTOCOL, 120)
+    subscribe_all(ws)
+    with open(ready, "w") as f:
+        f.write(str(os.getpid()))
+    # Never read again: the socket fills up and the server's queue for this client with it.
+    while True:
+        time.sleep(3600)
+
+
+def refused(url, subprotocol):
+    from websockets.exceptions import InvalidStatus
+
+    try:
+        ws = connect(url, subprotocol, 120)
+    except InvalidStatus as e:
+        body = e.response.body.decode("utf-8", "replace") if e.response.body else ""
+        print(json.dumps({"refused": True, "status": e.response.status_code, "body": body}))
+        return
+    print(json.dumps({"refused": False, "subprotocol": ws.subprotocol}))
+    ws.close()
+
+
+def compare(capture, recording):
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "scripts"))
+    from mcap.reader import make_reader
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+    from validate_mcap import CDR_LE_HEADER, flatten, reencode
+
+    with open(capture) as f:
+        cap = json.load(f)
+    recorded = {}
+    schemas = {}
+    with open(recording, "rb") as stream:
+        reader = make_reader(stream, validate_crcs=True)
+        for schema, channel, message in reader.iter_messages():
+            seq = struct.unpack_from("<Q", message.data, 4)[0]
+            recorded.setdefault(channel.topic, {})[seq] = message.data
+            schemas[channel.topic] = (
+                schema.name,
+                schema.encoding,
+                schema.data.decode(),
+                channel.message_encoding,
+                channel.metadata.get("type_name"),
+            )
+    factory = DecoderFactory()
+    report = {"subprotocol": cap["subprotocol"], "bad_frames": cap["bad_frames"], "topics": {}}
+    for ch in cap["channels"]:
+        topic = ch["topic"]
+        live_schema = (
+            ch["schemaName"],
+            ch["schemaEncoding"],
+            ch["schema"],
+            ch["encoding"],
+            (ch.get("metadata") or {}).get("type_name"),
+        )
+        # The factory caches a decoder per schema id: the channel id keeps them apart.
+        schema = Schema(id=ch["id"], name=ch["schemaName"], encoding=ch["schemaEncoding"],
+                        data=ch["schema"].encode())
+        decode = factory.decoder_for(ch["encoding"], schema)
+        t = {
+            "schema_equal": live_schema == schemas.get(topic),
+            "received": 0,
+            "decoded": 0,
+            "identical": 0,
+            "different": 0,
+            "not_recorded": 0,
+            "recorded": len(recorded.get(topic, {})),
+            "min_seq": None,
+            "max_seq": None,
+        }
+        for _log_time, payload_hex in cap["messages"].get(topic, []):
+            data = bytes.fromhex(payload_hex)
+            t["received"] += 1
+            try:
+                msg = decode(data)
+                if data[:4] == CDR_LE_HEADER and reencode(flatten(msg)) == data[4:]:
+                    t["decoded"] += 1
+            except Exception:
+                pass
+            seq = struct.unpack_from("<Q", data, 4)[0] if len(data) >= 12 else None
+            t["min_seq"] = seq if t["min_seq"] is None else min(t["min_seq"], seq)
+            t["max_seq"] = seq if t["max_seq"] is None else max(t["max_seq"], seq)
+            rec = recorded.get(topic, {}).get(seq)
+            if rec is None:
+                t["not_recorded"] += 1
+            elif rec == data:
+                t["identical"] += 1
+            else:
+                t["different"] += 1
+        report["topics"][topic] = t
+    print(json.dumps(report))
+
+
+def main():
+    mode, *args = sys.argv[1:]
+    {"collect": collect, "read": read, "stall": stall, "refused": refused, "compare": compare}[mode](*args)
+
+
+if __name__ == "__main__":
+    main()
