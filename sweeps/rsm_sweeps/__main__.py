@@ -34,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--out", type=Path, required=True,
                      help="results file (JSON lines sorted by index); ids already in it are skipped")
     run.add_argument("--chunk", type=int, help="trials per Ray task, run in one rsm-hil process "
-                     "(default: at most 8, and at least 4 tasks per CPU); 1: one `--index` run a trial")
+                     "(default: at most 32, and at least 4 tasks per CPU); 1: one `--index` run a trial")
     _cluster_options(run)
 
     tune = sub.add_parser("tune", help="tune controller weights with Ray Tune + Optuna")

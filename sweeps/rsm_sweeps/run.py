@@ -5,7 +5,7 @@ which prints the trial's one result line. With `--chunk K` (K > 1) a task runs K
 consecutive trials in one process instead (`rsm-hil sweep run CHUNK --jobs 1 --out -` on
 a file of those K trial lines), which loads the configuration and the machine data once
 for K trials: a process per trial costs about 10 ms of a 0.1 s paper-157 trial (README,
-"Campaigns"). The default chunk is at most 8 trials and small enough for 4 tasks per CPU,
+"Campaigns"). The default chunk is at most 32 trials and small enough for 4 tasks per CPU,
 so a short campaign still spreads over every CPU (8 trials on 2 CPUs: one trial a task).
 The result lines are the same either way.
 
@@ -123,8 +123,14 @@ def run_chunk(
 
 
 def default_chunk(trials: int, cpus: int) -> int:
-    """At most 8 trials a task, and at least 4 tasks per CPU while there are trials."""
-    return max(1, min(8, trials // (4 * max(1, cpus))))
+    """At most 32 trials a task, and at least 4 tasks per CPU while there are trials.
+
+    Each task starts one `rsm-hil sweep run` process (about 10 ms: process start, the
+    configuration and the machine data) and costs Ray about 6 ms of dispatch; measured on
+    432 paper-157 trials on 2 CPUs, the trial phase took 10.2 % longer than `sweep run
+    --jobs 2` with chunks of 8, 9.2 % with 27 and 7.1 % with 54.
+    """
+    return max(1, min(32, trials // (4 * max(1, cpus))))
 
 
 def run_campaign(
