@@ -162,3 +162,86 @@ fn real_time_operations_with(strategies: &[WaitStrategy]) -> Result<(), Box<dyn 
     }
     Ok(())
 }
+
+/// Yield and futex waits that really wait (the sample comes from another thread about
+/// 100 us after the wait starts, so the waiter yields or sleeps on the doorbell first)
+/// allocate nothing in the waiting thread.
+#[test]
+fn waits_that_yield_or_sleep_do_not_allocate() -> Result<(), Box<dyn Error>> {
+    const SAMPLES: u64 = 400;
+    let names = ServiceNames::new(RunId::unique());
+    let controller = IpcNode::new("controller", names.clone())?;
+    let yielding = Waiter::<Measurement>::new(&controller, WaitStrategy::Yield)?;
+    let futex = Waiter::<Measurement>::new(&controller, WaitStrategy::Futex { spin_ns: 0 })?;
+    // The next seq to publish (a channel would allocate in the counted thread); STOP ends.
+    const STOP: u64 = u64::MAX;
+    let go = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let go_producer = std::sync::Arc::clone(&go);
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
+    let producer = std::thread::spawn(move || -> Result<(), String> {
+        let node = IpcNode::new("plant", names).map_err(|e| e.to_string())?;
+        let publisher = node.publisher::<Measurement>().map_err(|e| e.to_string())?;
+        let wake = Wake::new(
+            &node,
+            EventDirection::PlantToController,
+            WaitStrategy::Futex { spin_ns: 0 },
+        )
+        .map_err(|e| e.to_string())?;
+        ready_tx.send(()).map_err(|e| e.to_string())?;
+        let mut published = 0;
+        loop {
+            let k = go_producer.load(std::sync::atomic::Ordering::Acquire);
+            if k == STOP {
+                break;
+            }
+            if k == published {
+                std::thread::sleep(std::time::Duration::from_micros(20));
+                continue;
+            }
+            published = k;
+            rsm_ipc::clock::sleep_until_ns(monotonic_now_ns() + 100_000);
+            publisher
+                .publish(&Measurement::fixture(k))
+                .map_err(|e| e.to_string())?;
+            wake.wake().map_err(|e| e.to_string())?;
+        }
+        Ok(())
+    });
+    ready_rx.recv()?;
+    // Connect: the first samples set up the connections (outside the count).
+    for (k, waiter) in [(1, &yielding), (2, &futex)] {
+        go.store(k, std::sync::atomic::Ordering::Release);
+        while waiter
+            .wait(0, monotonic_now_ns() + 1_000_000_000)?
+            .is_none()
+        {}
+    }
+    let (result, seen) = counted(true, || -> Result<(), Box<dyn Error>> {
+        for k in 3..SAMPLES + 3 {
+            let waiter = if k % 2 == 0 { &yielding } else { &futex };
+            go.store(k, std::sync::atomic::Ordering::Release);
+            // The other waiter's buffer may still hold an older sample: skip it, as the
+            // plant skips late answers.
+            loop {
+                let got = waiter.wait(0, monotonic_now_ns() + 1_000_000_000)?;
+                let seq = got.map(|l| l.sample.seq);
+                assert!(seq.is_some(), "sample {k} did not come");
+                if seq == Some(k) {
+                    break;
+                }
+            }
+        }
+        Ok(())
+    });
+    go.store(STOP, std::sync::atomic::Ordering::Release);
+    producer.join().map_err(|_| "producer panicked")??;
+    result?;
+    assert_eq!(
+        seen.count,
+        0,
+        "waiting allocated {} times; first at:\n{}",
+        seen.count,
+        seen.where_first()
+    );
+    Ok(())
+}
