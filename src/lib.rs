@@ -9,8 +9,12 @@
 //!   against recorded inputs, republishing recorded inputs over iceoryx2.
 //! - [`report`]: the paper's figures (PNG) and the summary of a recording.
 //! - [`sweep`]: campaigns of simulations: sweep plans, trial runs, their report.
+//! - [`loader`]: the machine data and the scenario of a configuration, loaded in one way.
+//! - [`open_loop`]: the plant emulator driven open loop by dq voltage commands.
 
 pub mod hil;
+pub mod loader;
+pub mod open_loop;
 pub mod replay;
 pub mod report;
 pub mod simulation;

@@ -21,6 +21,9 @@
 //!   - anywhere else: none.
 //!
 //!   (Set-up and shutdown allocate, and are outside the window.)
+//! - The bridge and io-endpoint loops (issue 11), in lockstep over UDP on loopback with the
+//!   controller: the same window; the endpoint allocates nothing at all, the bridge at most
+//!   once per publish (cycle timing, setpoint, truth, measurement).
 
 use rsm_alloc_counter::{CountingAllocator, close_window, counted, open_window, watched};
 use rsm_config::{Config, MissPolicy, RunMode};
@@ -274,4 +277,125 @@ fn follow_and_open_window(
     }
     close_window();
     None
+}
+
+/// Publishes per cycle of the bridge loop: cycle timing, setpoint, truth (the emulated
+/// board sends its truth), measurement.
+const BRIDGE_PUBLISHES: u64 = 4;
+
+/// The bridge's loop and the io-endpoint's loop (issue 11), in lockstep over UDP on
+/// loopback with the controller, in three threads of this process: in the steady-state
+/// window the endpoint (the board's stand-in: wire codec, tracker, plant emulator, no
+/// iceoryx2) allocates nothing at all, the bridge only in iceoryx2's publish (at most one
+/// per publish), the controller as in the emulator run.
+#[test]
+fn the_bridge_and_endpoint_loops_allocate_only_in_publish() {
+    use rsm_hil::hil::bridge::{BridgeOptions, run_bridge};
+    use rsm_hil::hil::endpoint::run_endpoint;
+
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut config = Config::load(root.join("config/default.toml")).expect("default config");
+    config.run.mode = RunMode::Lockstep;
+    let machine = MachineData::load(root.join(&config.machine.data_file)).expect("machine data");
+    let scenario = config.load_scenario().expect("scenario");
+    let setup = ProcessSetup {
+        config,
+        machine,
+        scenario,
+        run_id: RunId::unique(),
+    };
+    // A free loopback port for the endpoint (taken and released; the endpoint binds it).
+    let listen = std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .expect("free loopback port");
+    let options = BridgeOptions {
+        endpoint: listen.to_string(),
+        plant: PlantOptions {
+            cycles: Some(RUN_CYCLES),
+            expect_subscribers: 1,
+            controller_pid: None,
+        },
+        silence_periods: setup.config.run.bridge.silence_periods,
+        watchdog_periods: u32::try_from(setup.config.run.bridge.watchdog_periods)
+            .expect("watchdog periods fit the frame's u32"),
+    };
+    let observer =
+        IpcNode::new("observer", ServiceNames::new(setup.run_id.clone())).expect("observer node");
+    let measurements = observer
+        .subscriber::<Measurement>(SubscriberRole::RealTime)
+        .expect("measurement subscriber");
+    let ((endpoint, endpoint_seen), (bridge, bridge_seen), (controller, controller_seen), window) =
+        std::thread::scope(|scope| {
+            let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+            let endpoint = scope.spawn(|| {
+                watched(|| {
+                    run_endpoint(&setup, listen, move || {
+                        let _ = ready_tx.send(());
+                    })
+                })
+            });
+            ready_rx
+                .recv_timeout(std::time::Duration::from_secs(10))
+                .expect("the endpoint bound its port");
+            let controller = scope.spawn(|| watched(|| run_controller(&setup, || {})));
+            let bridge = scope.spawn(|| watched(|| run_bridge(&setup, &options, || {})));
+            let window = follow_and_open_window(&observer, &measurements);
+            let bridge = bridge.join().expect("bridge thread");
+            let controller = controller.join().expect("controller thread");
+            let endpoint = endpoint.join().expect("endpoint thread");
+            (endpoint, bridge, controller, window)
+        });
+    let bridge = bridge.expect("bridge loop");
+    let controller = controller.expect("controller loop");
+    let endpoint = endpoint.expect("endpoint loop");
+    assert_eq!((bridge.cycles, controller.cycles), (RUN_CYCLES, RUN_CYCLES));
+    assert!(endpoint.plant.cycles >= RUN_CYCLES, "{endpoint:?}");
+    let window = window.expect("the window opened and closed inside the run");
+    let window_cycles = window.after - window.first + 1;
+    eprintln!(
+        "window over measurements {}..{}: endpoint {} allocations, bridge {}, controller {}",
+        window.first,
+        window.last,
+        endpoint_seen.count(),
+        bridge_seen.count(),
+        controller_seen.count()
+    );
+    assert_eq!(
+        endpoint_seen.count(),
+        0,
+        "the endpoint loop allocated:\n{}",
+        endpoint_seen
+            .outside(&[])
+            .iter()
+            .map(|(trace, n)| format!("{n} times at\n{trace}"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    for (name, seen, publishes) in [
+        ("bridge", &bridge_seen, BRIDGE_PUBLISHES),
+        ("controller", &controller_seen, CONTROLLER_PUBLISHES),
+    ] {
+        let (loans, silence_checks, outside) = by_place(seen);
+        assert!(
+            outside.is_empty(),
+            "the {name} loop allocated outside iceoryx2's publish:\n{}",
+            outside
+                .iter()
+                .map(|(trace, n)| format!("{n} times at\n{trace}"))
+                .collect::<Vec<_>>()
+                .join("\n")
+        );
+        assert!(
+            loans <= publishes * window_cycles,
+            "{name}: {loans} loan allocations in {window_cycles} cycles of {publishes} publishes"
+        );
+        assert!(
+            loans >= window.last - window.first,
+            "{name}: {loans} loan allocations"
+        );
+        assert!(
+            silence_checks <= window.checks_allowed * window.per_check,
+            "{name}: {silence_checks} allocations in the silence check"
+        );
+    }
 }

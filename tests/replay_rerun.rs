@@ -177,3 +177,73 @@ fn a_hil_lockstep_run_reruns_bit_identically() -> Result<(), Box<dyn Error>> {
     assert_eq!(json["identical"], true);
     Ok(())
 }
+
+/// The re-run reports its progress every `RERUN_PROGRESS_CYCLES` measurements and at the
+/// end, with the measurement count as the total (the status line of `replay --rerun`).
+#[test]
+fn a_rerun_reports_its_progress() -> Result<(), Box<dyn Error>> {
+    use rsm_hil::replay::rerun::{RERUN_PROGRESS_CYCLES, rerun_with_progress};
+    const LONG: u64 = 2500;
+    let dir = temp_dir("rerun-progress");
+    let path = short_recording(&dir, "run.mcap", LONG);
+    let loaded = open_recording(&path)?;
+    let config = loaded.stored_config()?;
+    let mut controller = build_controller(&config, &machine())?;
+    let mut calls = Vec::new();
+    let report = rerun_with_progress(&loaded.recording, &mut controller, &mut |done, total| {
+        calls.push((done, total));
+    });
+    assert!(report.identical);
+    let expected: Vec<(u64, u64)> = (0..LONG)
+        .step_by(RERUN_PROGRESS_CYCLES as usize)
+        .chain([LONG])
+        .map(|done| (done, LONG))
+        .collect();
+    assert_eq!(calls, expected);
+    Ok(())
+}
+
+/// On a terminal (a pseudo-terminal of `script`) `replay --rerun` draws its status line and
+/// then prints the report; without a terminal, or with `--json`, stdout is the report only.
+#[test]
+fn a_rerun_shows_a_status_line_on_a_terminal_only() -> Result<(), Box<dyn Error>> {
+    use std::io::{BufRead as _, BufReader};
+    use std::process::{Command, Stdio};
+    let dir = temp_dir("rerun-status");
+    let path = short_recording(&dir, "run.mcap", CYCLES);
+    let command = format!(
+        "{} replay {} --rerun",
+        env!("CARGO_BIN_EXE_rsm-hil"),
+        path.display()
+    );
+    let mut child = Command::new("script")
+        .args(["-q", "-e", "-c", &command, "/dev/null"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()?;
+    let mut text = String::new();
+    let mut reader = BufReader::new(child.stdout.take().ok_or("stdout")?);
+    let mut buf = Vec::new();
+    while reader.read_until(b'\r', &mut buf).unwrap_or(0) > 0 {
+        text.push_str(&String::from_utf8_lossy(&buf));
+        buf.clear();
+    }
+    assert!(child.wait()?.success(), "{text}");
+    assert!(
+        text.contains(&format!("/{CYCLES} cycles,")) && text.contains("left"),
+        "no status line:\n{text}"
+    );
+    assert!(text.contains("identical:                yes"), "no report:\n{text}");
+    for args in [
+        vec!["replay", path.to_str().ok_or("path")?, "--rerun"],
+        vec!["replay", path.to_str().ok_or("path")?, "--rerun", "--json"],
+    ] {
+        let (stdout, _) = texts(&rsm_hil(&args));
+        assert!(
+            !stdout.contains(" cycles, ") && !stdout.contains('\r'),
+            "a status line without a terminal ({args:?}):\n{stdout}"
+        );
+    }
+    Ok(())
+}

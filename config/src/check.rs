@@ -3,6 +3,7 @@
 use std::fmt::Display;
 
 use crate::error::Problem;
+use crate::range::{IntRange, RealRange};
 
 /// Collects the problems of one file.
 #[derive(Debug, Default)]
@@ -50,35 +51,31 @@ impl Section<'_> {
         });
     }
 
+    /// Records a problem whose key is already complete.
+    pub(crate) fn push(&mut self, problem: Problem) {
+        self.checker.problems.push(problem);
+    }
+
+    /// `value` in `range` (see [`RealRange`]), else a problem with its reason.
+    pub(crate) fn real(&mut self, name: &str, value: f64, range: RealRange) {
+        if let Err(reason) = range.check(value) {
+            self.problem(name, fmt_f64(value), reason);
+        }
+    }
+
     /// `lo <= value <= hi`, finite.
     pub(crate) fn range(&mut self, name: &str, value: f64, lo: f64, hi: f64) {
-        if !value.is_finite() {
-            self.problem(name, fmt_f64(value), "must be a finite number");
-        } else if !(lo..=hi).contains(&value) {
-            self.problem(name, fmt_f64(value), format!("must be in [{lo}, {hi}]"));
-        }
+        self.real(name, value, RealRange::Closed { min: lo, max: hi });
     }
 
     /// `0 < value <= hi`, finite.
     pub(crate) fn positive(&mut self, name: &str, value: f64, hi: f64) {
-        if !value.is_finite() {
-            self.problem(name, fmt_f64(value), "must be a finite number");
-        } else if value <= 0.0 {
-            self.problem(name, fmt_f64(value), "must be > 0");
-        } else if value > hi {
-            self.problem(name, fmt_f64(value), format!("must be <= {hi}"));
-        }
+        self.real(name, value, RealRange::Positive { max: hi });
     }
 
     /// `0 <= value <= hi`, finite.
     pub(crate) fn non_negative(&mut self, name: &str, value: f64, hi: f64) {
-        if !value.is_finite() {
-            self.problem(name, fmt_f64(value), "must be a finite number");
-        } else if value < 0.0 {
-            self.problem(name, fmt_f64(value), "must be >= 0");
-        } else if value > hi {
-            self.problem(name, fmt_f64(value), format!("must be <= {hi}"));
-        }
+        self.real(name, value, RealRange::NonNegative { max: hi });
     }
 
     /// [`Self::positive`] for each element, keyed `name[i]`.
@@ -95,11 +92,16 @@ impl Section<'_> {
         }
     }
 
+    /// `value` in `range` (see [`IntRange`]), else a problem with its reason.
+    pub(crate) fn integer(&mut self, name: &str, value: u64, range: IntRange) {
+        if let Err(reason) = range.check(value) {
+            self.problem(name, value, reason);
+        }
+    }
+
     /// `lo <= value <= hi` for an integer.
     pub(crate) fn int_range(&mut self, name: &str, value: u64, lo: u64, hi: u64) {
-        if !(lo..=hi).contains(&value) {
-            self.problem(name, value, format!("must be in {lo}..={hi}"));
-        }
+        self.integer(name, value, IntRange::new(lo, hi));
     }
 }
 

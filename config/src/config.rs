@@ -11,7 +11,7 @@ use crate::overrides::Override;
 use crate::parse::{parse_toml, read_text};
 use crate::plant::PlantConfig;
 use crate::run::{RecordingConfig, RunConfig};
-use crate::scenario::{Scenario, is_path};
+use crate::scenario::{Scenario, is_scenario_path};
 
 /// `[machine]`: the machine data.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -116,6 +116,15 @@ impl Config {
         checker.into_problems()
     }
 
+    /// Runs at `rate_hz` instead of the file's rate: [`RunConfig::set_rate_hz`] (the budget
+    /// and the wait margins capped to the period) and
+    /// [`PlantConfig::fit_internal_step`] (the plant's step made to divide the period).
+    /// Check the result with [`Config::problems`].
+    pub fn set_rate_hz(&mut self, rate_hz: f64) {
+        self.run.set_rate_hz(rate_hz);
+        self.plant.fit_internal_step(self.run.period_s());
+    }
+
     /// Loads the scenario `run.scenario` (a name in `run.scenarios_directory` or a path),
     /// with the `scenario.KEY` overrides of [`Config::load_with_overrides`] applied.
     pub fn load_scenario(&self) -> Result<Scenario, ConfigError> {
@@ -141,7 +150,7 @@ impl Config {
         resolve(&mut self.controller.model.flux_fit_file);
         resolve(&mut self.run.scenarios_directory);
         resolve(&mut self.recording.directory);
-        if is_path(&self.run.scenario) && Path::new(&self.run.scenario).is_relative() {
+        if is_scenario_path(&self.run.scenario) && Path::new(&self.run.scenario).is_relative() {
             self.run.scenario = normalize(&base_dir.join(&self.run.scenario))
                 .display()
                 .to_string();

@@ -5,7 +5,9 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::check::Checker;
+use crate::check::{Checker, fmt_f64};
+use crate::error::Problem;
+use crate::range::{IntRange, RealRange};
 
 /// Which current controller runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -84,7 +86,8 @@ impl Default for ModelConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NmpcConfig {
-    /// Number of shooting intervals N, in 1..=20. Default 2.
+    /// Number of shooting intervals N, in 1..=20 ([`NmpcConfig::SHOOTING_INTERVALS`]).
+    /// Default 2.
     pub shooting_intervals: usize,
     /// Prediction horizon T_h in s, in (0, 1]. Default 0.0032 (1.6 ms intervals, "oversampled").
     pub horizon_s: f64,
@@ -239,37 +242,98 @@ impl ControllerConfig {
     }
 }
 
+/// The terminal cost of eq. 14 with its weight: `terminal_cost` and
+/// `terminal_weight_flux` of `[controller.nmpc]` taken together ([`NmpcConfig::terminal`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Terminal {
+    /// The LQR cost of the linearised model (no weight).
+    Lqr,
+    /// `weight_flux` * I on the flux, in 1/Wb^2, within [`NmpcConfig::TERMINAL_WEIGHT_FLUX`].
+    Explicit {
+        /// The weight in 1/Wb^2.
+        weight_flux: f64,
+    },
+}
+
 impl NmpcConfig {
+    /// Valid `shooting_intervals`.
+    pub const SHOOTING_INTERVALS: IntRange = IntRange::new(1, 20);
+    /// Valid `horizon_s`.
+    pub const HORIZON_S: RealRange = RealRange::Positive { max: 1.0 };
+    /// Valid `stage_weight_flux` and `stage_weight_voltage`.
+    pub const STAGE_WEIGHT: RealRange = RealRange::Positive { max: 1e12 };
+    /// Valid `terminal_weight_flux`.
+    pub const TERMINAL_WEIGHT_FLUX: RealRange = RealRange::NonNegative { max: 1e12 };
+    /// Valid `newton_max_iterations`.
+    pub const NEWTON_MAX_ITERATIONS: IntRange = IntRange::new(1, 100);
+    /// Valid `newton_tolerance`.
+    pub const NEWTON_TOLERANCE: RealRange = RealRange::Positive { max: 1.0 };
+    /// Valid `qp_max_iterations`.
+    pub const QP_MAX_ITERATIONS: IntRange = IntRange::new(1, 1000);
+
+    /// The terminal cost with its weight, or the problem of the pair (keyed
+    /// `controller.nmpc.terminal_weight_flux`): the weight is required with
+    /// `terminal_cost = "explicit"` (and must be in [`Self::TERMINAL_WEIGHT_FLUX`]), not
+    /// allowed with `lqr`. The one place that decides what the pair means.
+    pub fn terminal(&self) -> Result<Terminal, Problem> {
+        let problem = |value: String, reason: String| Problem {
+            key: "controller.nmpc.terminal_weight_flux".to_owned(),
+            value,
+            reason,
+        };
+        match (self.terminal_cost, self.terminal_weight_flux) {
+            (TerminalCost::Explicit, Some(weight)) => Self::TERMINAL_WEIGHT_FLUX
+                .check(weight)
+                .map(|weight_flux| Terminal::Explicit { weight_flux })
+                .map_err(|reason| problem(fmt_f64(weight), reason)),
+            (TerminalCost::Explicit, None) => Err(problem(
+                "(missing)".to_owned(),
+                "required when controller.nmpc.terminal_cost = \"explicit\"".to_owned(),
+            )),
+            (TerminalCost::Lqr, Some(weight)) => Err(problem(
+                fmt_f64(weight),
+                "only allowed when controller.nmpc.terminal_cost = \"explicit\"".to_owned(),
+            )),
+            (TerminalCost::Lqr, None) => Ok(Terminal::Lqr),
+        }
+    }
+
     fn check(&self, checker: &mut Checker) {
         let mut s = checker.section("controller.nmpc");
-        s.int_range("shooting_intervals", self.shooting_intervals as u64, 1, 20);
-        s.positive("horizon_s", self.horizon_s, 1.0);
-        s.positive("stage_weight_flux", self.stage_weight_flux, 1e12);
-        s.positive("stage_weight_voltage", self.stage_weight_voltage, 1e12);
-        match (self.terminal_cost, self.terminal_weight_flux) {
-            (TerminalCost::Explicit, Some(weight)) => {
-                s.non_negative("terminal_weight_flux", weight, 1e12);
-            }
-            (TerminalCost::Explicit, None) => s.problem(
-                "terminal_weight_flux",
-                "(missing)",
-                "required when controller.nmpc.terminal_cost = \"explicit\"",
-            ),
-            (TerminalCost::Lqr, Some(weight)) => s.problem(
-                "terminal_weight_flux",
-                crate::check::fmt_f64(weight),
-                "only allowed when controller.nmpc.terminal_cost = \"explicit\"",
-            ),
-            (TerminalCost::Lqr, None) => {}
+        s.integer(
+            "shooting_intervals",
+            self.shooting_intervals as u64,
+            Self::SHOOTING_INTERVALS,
+        );
+        s.real("horizon_s", self.horizon_s, Self::HORIZON_S);
+        s.real(
+            "stage_weight_flux",
+            self.stage_weight_flux,
+            Self::STAGE_WEIGHT,
+        );
+        s.real(
+            "stage_weight_voltage",
+            self.stage_weight_voltage,
+            Self::STAGE_WEIGHT,
+        );
+        if let Err(problem) = self.terminal() {
+            s.push(problem);
         }
-        s.int_range(
+        s.integer(
             "newton_max_iterations",
             self.newton_max_iterations as u64,
-            1,
-            100,
+            Self::NEWTON_MAX_ITERATIONS,
         );
-        s.positive("newton_tolerance", self.newton_tolerance, 1.0);
-        s.int_range("qp_max_iterations", self.qp_max_iterations as u64, 1, 1000);
+        s.real(
+            "newton_tolerance",
+            self.newton_tolerance,
+            Self::NEWTON_TOLERANCE,
+        );
+        s.integer(
+            "qp_max_iterations",
+            self.qp_max_iterations as u64,
+            Self::QP_MAX_ITERATIONS,
+        );
     }
 }
 

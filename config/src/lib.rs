@@ -20,13 +20,14 @@ mod error;
 mod overrides;
 mod parse;
 pub mod plant;
+pub mod range;
 pub mod run;
 mod scenario;
 
 pub use config::{Config, MachineConfig};
 pub use controller::{
     ControllerConfig, ControllerKind, EkfConfig, ModelConfig, NmpcConfig, PiConfig,
-    ReferencesConfig, TerminalCost,
+    ReferencesConfig, Terminal, TerminalCost,
 };
 pub use error::{ConfigError, Location, Problem, SetProblem, SetProblemKind};
 pub use overrides::{Override, SCENARIO_PREFIX, toml_text};
@@ -34,8 +35,9 @@ pub use plant::{
     DcLinkConfig, FluxInterpolation, Integrator, LoadMachineConfig, PlantConfig, SensorsConfig,
     ShaftConfig, StartConfig, StartMode, VsiModel,
 };
+pub use range::{IntRange, RealRange};
 pub use run::{
     BridgeConfig, LegacyControllerWait, MissPolicy, Placement, RealtimeConfig, RecordingConfig,
     RunConfig, RunMode, WaitConfig, WaitStrategy,
 };
-pub use scenario::Scenario;
+pub use scenario::{Scenario, is_scenario_path};

@@ -261,6 +261,17 @@ pub struct SensorsConfig {
 }
 
 impl PlantConfig {
+    /// Makes `internal_step_s` divide `period_s`: the largest step not above the configured
+    /// one with a whole number of steps per period (at least one). A non-positive step, or
+    /// a period that is not finite and positive, is left for the checks to report.
+    pub fn fit_internal_step(&mut self, period_s: f64) {
+        let step_s = self.internal_step_s;
+        if step_s > 0.0 && period_s.is_finite() && period_s > 0.0 {
+            let steps = (period_s / step_s * (1.0 - 1e-12)).ceil().max(1.0);
+            self.internal_step_s = period_s / steps;
+        }
+    }
+
     /// Range checks of `[plant]` and its subsections; `pwm_period_s` = 1/`run.rate_hz`.
     pub(crate) fn check(&self, checker: &mut Checker, pwm_period_s: f64) {
         let mut s = checker.section("plant");

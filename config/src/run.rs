@@ -143,6 +143,21 @@ impl RunConfig {
     pub fn period_s(&self) -> f64 {
         1.0 / self.rate_hz
     }
+
+    /// Sets `rate_hz` and, for a finite positive rate, caps what must fit in its period:
+    /// `deadline_budget_s` at one period, `wait.spin_margin_s` and `wait.futex_spin_s` at
+    /// half a period (the values of a file written for a slower rate would be out of range).
+    /// [`crate::Config::set_rate_hz`] also fits the plant's step. Any other rate is left for
+    /// [`crate::Config::problems`] to report.
+    pub fn set_rate_hz(&mut self, rate_hz: f64) {
+        self.rate_hz = rate_hz;
+        if rate_hz.is_finite() && rate_hz > 0.0 {
+            let period_s = self.period_s();
+            self.deadline_budget_s = self.deadline_budget_s.min(period_s);
+            self.wait.spin_margin_s = self.wait.spin_margin_s.min(0.5 * period_s);
+            self.wait.futex_spin_s = self.wait.futex_spin_s.min(0.5 * period_s);
+        }
+    }
 }
 
 /// `[run.wait]`: how plant (or bridge) and controller wait for each other.

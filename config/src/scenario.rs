@@ -63,7 +63,7 @@ impl Scenario {
             let text = read_text(path)?;
             Self::from_toml_with_overrides(&text, path, overrides)
         };
-        if is_path(name_or_path) {
+        if is_scenario_path(name_or_path) {
             return load(Path::new(name_or_path));
         }
         let path = scenarios_dir.join(format!("{name_or_path}.toml"));
@@ -155,8 +155,10 @@ impl Scenario {
     }
 }
 
-/// Whether `name_or_path` names a file rather than a scenario in the scenario directory.
-pub(crate) fn is_path(name_or_path: &str) -> bool {
+/// Whether `name_or_path` names a scenario file (it contains a path separator or ends in
+/// `.toml`) rather than a scenario in the scenario directory: the one rule of `run.scenario`
+/// and of every `--scenario` option.
+pub fn is_scenario_path(name_or_path: &str) -> bool {
     name_or_path.contains('/')
         || name_or_path.contains(std::path::MAIN_SEPARATOR)
         || name_or_path.ends_with(".toml")

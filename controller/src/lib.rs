@@ -175,7 +175,7 @@ pub fn build_controller(
         ControllerKind::Nmpc => {
             let model = &config.controller.model;
             let flux = GreyBoxFile::load(&model.flux_fit_file)?.flux();
-            let settings = NmpcSettings::from_config(&config.controller.nmpc, sampling_time_s);
+            let settings = NmpcSettings::from_config(&config.controller.nmpc, sampling_time_s)?;
             let rti = RtiSolver::new(&settings, flux, model.stator_resistance_ohm)?;
             let predictor = Gl2Integrator::new(
                 sampling_time_s,

@@ -242,6 +242,21 @@ fn map(fd: libc::c_int) -> Result<NonNull<u8>, std::io::Error> {
     if unsafe { libc::fstat(fd, &mut stat) } != 0 {
         return Err(std::io::Error::last_os_error());
     }
+    // A file left or planted by someone else is not this run's (issue 15 point 5): it must be
+    // this user's, with no group or other permission.
+    // SAFETY: geteuid has no preconditions.
+    let euid = unsafe { libc::geteuid() };
+    if stat.st_uid != euid || stat.st_mode & 0o077 != 0 {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::PermissionDenied,
+            format!(
+                "the file belongs to uid {} with mode {:04o}; this run's files are uid {euid}'s \
+                 alone (mode 0600)",
+                stat.st_uid,
+                stat.st_mode & 0o7777
+            ),
+        ));
+    }
     // Growing a file another process created and mapped is harmless: new bytes are zero
     // and existing ones keep their values.
     if (stat.st_size as usize) < DOORBELL_BYTES
@@ -292,6 +307,42 @@ mod tests {
         ServiceNames::new(
             RunId::new(&format!("doorbell-{tag}-{}", std::process::id())).expect("run id"),
         )
+    }
+
+    fn refusal(opened: Result<Doorbell, DoorbellError>) -> String {
+        match opened {
+            Ok(_) => panic!("the file was accepted"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    /// A doorbell file that is not this user's alone (group or other bits, or another
+    /// owner) is refused with the path, the owner and the mode, and left as it is.
+    #[test]
+    fn a_file_of_another_user_or_with_open_modes_is_refused() {
+        use std::os::unix::fs::PermissionsExt;
+        let names = names("foreign");
+        let path = doorbell_path(&names, EventDirection::PlantToController);
+        std::fs::write(&path, [0_u8; 8]).expect("planted file");
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).expect("chmod");
+        let err = refusal(Doorbell::open_path(path.clone()));
+        assert!(
+            err.contains(&path.display().to_string()) && err.contains("mode 0644"),
+            "{err}"
+        );
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).expect("chmod");
+        // SAFETY: geteuid has no preconditions.
+        if unsafe { libc::geteuid() } == 0 {
+            // As root, hand the file to another uid: refused for its owner.
+            std::os::unix::fs::chown(&path, Some(4242), None).expect("chown");
+            let err = refusal(Doorbell::open_path(path.clone()));
+            assert!(err.contains("uid 4242"), "{err}");
+        }
+        assert!(path.exists(), "a refused file is not removed");
+        std::fs::remove_file(&path).expect("clean up");
+        // This user's 0600 file is accepted.
+        let bell = Doorbell::open_path(path.clone()).expect("own file");
+        drop(bell);
     }
 
     /// A ring before the sleep (counter changed since `enter`) ends the sleep at once; a

@@ -46,7 +46,9 @@ use iceoryx2::port::backpressure_strategy::BackpressureStrategy;
 use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::notifier::NotifierNotifyError;
 use iceoryx2::port::{LoanError, ReceiveError as IoxReceiveError, SendError};
-use iceoryx2::prelude::{CallbackProgression, NodeName, SemanticStringError, ServiceName, ipc};
+use iceoryx2::prelude::{
+    CallbackProgression, MessagingPattern, NodeName, SemanticStringError, ServiceName, ipc,
+};
 use iceoryx2::service::builder::event::{EventCreateError, EventOpenError, EventOpenOrCreateError};
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
@@ -54,6 +56,7 @@ use iceoryx2::service::builder::publish_subscribe::{
 use iceoryx2::service::port_factory::PortFactory as _;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::service::service_name::ServiceNameError;
+use iceoryx2::service::{Service as _, ServiceDetailsError};
 
 use crate::names::{EventDirection, ServiceNames, Stream, StreamSample};
 
@@ -285,6 +288,80 @@ pub struct NodeListError {
     /// iceoryx2's reason.
     #[source]
     pub source: NodeListFailure,
+}
+
+/// A live process attached to a service of a run: its iceoryx2 node's name and pid.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord)]
+pub struct RunParticipant {
+    /// The node name (the process's role: `plant`, `controller`, `recorder`, ...).
+    pub node: String,
+    /// The process id (0 when iceoryx2 cannot read the node's details).
+    pub pid: i32,
+}
+
+impl core::fmt::Display for RunParticipant {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "node `{}` (pid {})", self.node, self.pid)
+    }
+}
+
+/// Failure to look up the services of a run.
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("cannot read the iceoryx2 service `{service}`: {source:?}")]
+pub struct ServiceLookupError {
+    /// The service name.
+    pub service: String,
+    /// iceoryx2's reason.
+    pub source: ServiceDetailsError,
+}
+
+/// The live processes attached to any service of the run `names` (every stream and event
+/// service), sorted, each once. Reads iceoryx2's service details: the caller needs no node
+/// and creates nothing. Dead nodes (processes killed with their resources left behind) are
+/// not listed: iceoryx2 removes them at the next node creation.
+pub fn run_participants(names: &ServiceNames) -> Result<Vec<RunParticipant>, ServiceLookupError> {
+    let config = Config::default();
+    let services = Stream::ALL
+        .iter()
+        .map(|s| (names.stream(*s), MessagingPattern::PublishSubscribe))
+        .chain(
+            [
+                EventDirection::PlantToController,
+                EventDirection::ControllerToPlant,
+            ]
+            .iter()
+            .map(|d| (names.event(*d), MessagingPattern::Event)),
+        );
+    let mut participants = Vec::new();
+    for (service, pattern) in services {
+        let lookup = |source| ServiceLookupError {
+            service: service.clone(),
+            source,
+        };
+        let Ok(name) = ServiceName::new(&service) else {
+            continue;
+        };
+        let Some(details) = ipc::Service::details(&name, &config, pattern).map_err(lookup)? else {
+            continue;
+        };
+        for state in details.dynamic_details.iter().flat_map(|d| &d.nodes) {
+            if let NodeState::Alive(view) = state {
+                participants.push(match view.details() {
+                    Some(d) => RunParticipant {
+                        node: d.name().as_str().to_owned(),
+                        pid: d.process_id().value(),
+                    },
+                    None => RunParticipant {
+                        node: String::from("?"),
+                        pid: 0,
+                    },
+                });
+            }
+        }
+    }
+    participants.sort_unstable();
+    participants.dedup();
+    Ok(participants)
 }
 
 /// An iceoryx2 node of one process of a run, and the factory of its ports.
@@ -604,9 +681,22 @@ impl<T: StreamSample> Subscriber<T> {
         Ok(latest)
     }
 
-    /// Publishers currently connected to the stream (all processes).
+    /// Publishers currently connected to the stream (all processes). Reads a counter in the
+    /// service's shared memory: no system call, no allocation (6-16 ns on the 2-vCPU VM,
+    /// where `getppid` costs 530-650 ns: `examples/event_variants.rs`).
     pub fn publisher_count(&self) -> usize {
         self.factory.dynamic_config().number_of_publishers()
+    }
+
+    /// The process ids of the stream's publishers (from their node ids), in iceoryx2's
+    /// order; 0 for an id whose pid cannot be read. Allocates: not for the real-time path.
+    pub fn publisher_pids(&self) -> Vec<i32> {
+        let mut pids = Vec::new();
+        self.factory.dynamic_config().list_publishers(|p| {
+            pids.push(p.node_id.pid::<ipc::Service>().map_or(0, |pid| pid.value()));
+            CallbackProgression::Continue
+        });
+        pids
     }
 }
 

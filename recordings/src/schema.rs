@@ -17,7 +17,8 @@
 //! bytes, counted from the first byte after the encapsulation header; a fixed-size array
 //! (`float64[3]`) is its elements back to back, without a length prefix. Every field here
 //! is a `uint64` or `float64` (or an array of them) and sits at an offset that is a multiple
-//! of 8 (asserted at compile time for every type, field by field, with `offset_of!`), so
+//! of 8 (asserted at compile time for every type, field by field, with `offset_of!`, by
+//! [`rsm_ipc::sample_type!`]), so
 //! CDR needs no padding and the body equals the struct's bytes. `tests/python_validation.rs`
 //! checks that an independent decoder (`mcap-ros2-support`) reads every field back.
 //!
@@ -29,8 +30,8 @@
 //! the channel's `type_name` metadata and the first line of the schema text.
 
 use rsm_ipc::{
-    Actuation, ControllerState, CycleTiming, Measurement, PlantTruth, SampleType, Setpoint, Stream,
-    StreamSample,
+    Actuation, ControllerState, CycleTiming, FieldKind, Measurement, PlantTruth, SampleType,
+    Setpoint, Stream, StreamSample,
 };
 
 /// MCAP message encoding of every channel.
@@ -42,212 +43,88 @@ pub const CDR_LE_HEADER: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
 /// Channel metadata key holding the versioned type name.
 pub const TYPE_NAME_KEY: &str = "type_name";
 
-/// A field type of a recorded sample: 8-byte words, little-endian.
-pub trait CdrField: Sized {
-    /// The ROS 2 type, e.g. `float64[3]`.
-    fn ros_type() -> String;
-    /// Appends the little-endian bytes.
-    fn put(&self, out: &mut Vec<u8>);
-    /// Takes the field from the front of `bytes`, advancing it; `None` if too short.
-    fn take(bytes: &mut &[u8]) -> Option<Self>;
-}
-
-fn take_word(bytes: &mut &[u8]) -> Option<[u8; 8]> {
-    let (word, rest) = bytes.split_first_chunk::<8>()?;
-    *bytes = rest;
-    Some(*word)
-}
-
-impl CdrField for u64 {
-    fn ros_type() -> String {
-        "uint64".to_owned()
-    }
-    fn put(&self, out: &mut Vec<u8>) {
-        out.extend_from_slice(&self.to_le_bytes());
-    }
-    fn take(bytes: &mut &[u8]) -> Option<Self> {
-        take_word(bytes).map(u64::from_le_bytes)
+/// The ROS 2 type of a field, e.g. `float64[3]`.
+pub fn ros_type(kind: FieldKind) -> String {
+    match kind {
+        FieldKind::U64 => "uint64".to_owned(),
+        FieldKind::F64 => "float64".to_owned(),
+        FieldKind::F64Array(n) => format!("float64[{n}]"),
     }
 }
 
-impl CdrField for f64 {
-    fn ros_type() -> String {
-        "float64".to_owned()
+/// The `ros2msg` schema text of a sample type, from its field table: a comment line with
+/// the versioned type name, then `<ros type> <field name>` per field in layout order.
+pub fn sample_schema_text<T: SampleType>() -> String {
+    let mut text = format!(
+        "# {}: #[repr(C)] sample of rsm-hil, 8-byte fields, little-endian CDR.\n",
+        T::TYPE_NAME
+    );
+    for field in T::FIELDS {
+        text.push_str(&ros_type(field.kind));
+        text.push(' ');
+        text.push_str(field.name);
+        text.push('\n');
     }
-    fn put(&self, out: &mut Vec<u8>) {
-        out.extend_from_slice(&self.to_le_bytes());
-    }
-    fn take(bytes: &mut &[u8]) -> Option<Self> {
-        take_word(bytes).map(f64::from_le_bytes)
-    }
+    text
 }
 
-impl<const N: usize> CdrField for [f64; N] {
-    fn ros_type() -> String {
-        format!("float64[{N}]")
-    }
-    fn put(&self, out: &mut Vec<u8>) {
-        for x in self {
-            x.put(out);
-        }
-    }
-    fn take(bytes: &mut &[u8]) -> Option<Self> {
-        let mut values = [0.0; N];
-        for x in &mut values {
-            *x = f64::take(bytes)?;
-        }
-        Some(values)
-    }
+/// Appends the CDR body (no header) of `sample`: its words in layout order, little-endian
+/// (which is the struct's bytes on a little-endian machine).
+pub fn encode_sample_body<T: SampleType>(sample: &T, out: &mut Vec<u8>) {
+    out.reserve(8 * T::WORDS);
+    sample.for_each_word(|word| out.extend_from_slice(&word.bits().to_le_bytes()));
 }
 
-/// A sample type that can be recorded: its schema and its CDR encoding.
+/// Decodes a CDR body of exactly `8 * T::WORDS` bytes; `None` for any other length.
+pub fn decode_sample_body<T: SampleType>(body: &[u8]) -> Option<T> {
+    let (words, rest) = body.as_chunks::<8>();
+    if words.len() != T::WORDS || !rest.is_empty() {
+        return None;
+    }
+    T::from_words(words.iter().map(|word| u64::from_le_bytes(*word)))
+}
+
+/// A sample type that can be recorded: its schema and its CDR encoding, all derived from
+/// the sample type's one definition ([`rsm_ipc::sample_type!`]) but the MCAP schema name.
 pub trait RecordedSample: StreamSample + PartialEq {
     /// MCAP schema name, `rsm_hil/msg/<Type>`.
     const SCHEMA_NAME: &'static str;
     /// Length of the CDR body (without the encapsulation header) in bytes.
     const BODY_LEN: usize = size_of::<Self>();
 
-    /// The `ros2msg` schema text.
-    fn schema_text() -> String;
-    /// Appends the CDR body (no header).
-    fn encode_body(&self, out: &mut Vec<u8>);
-    /// Decodes a CDR body of exactly [`RecordedSample::BODY_LEN`] bytes.
-    fn decode_body(body: &[u8]) -> Option<Self>;
+    /// The `ros2msg` schema text ([`sample_schema_text`]).
+    fn schema_text() -> String {
+        sample_schema_text::<Self>()
+    }
+    /// Appends the CDR body (no header) ([`encode_sample_body`]).
+    fn encode_body(&self, out: &mut Vec<u8>) {
+        encode_sample_body(self, out);
+    }
+    /// Decodes a CDR body of exactly [`RecordedSample::BODY_LEN`] bytes
+    /// ([`decode_sample_body`]).
+    fn decode_body(body: &[u8]) -> Option<Self> {
+        decode_sample_body(body)
+    }
 }
 
-/// Implements [`RecordedSample`] from the field list of a sample type and asserts at compile
-/// time that the list is the struct's exact layout: every field at the offset of the sum of
-/// the sizes before it, and the sizes adding up to the struct's size. Decoding builds the
-/// struct from every listed field, so a missing field or a wrong type does not compile.
-macro_rules! recorded_sample {
-    ($ty:ident as $schema:literal { $($field:ident : $fty:ty),+ $(,)? }) => {
-        const _: () = {
-            let mut offset = 0;
-            $(
-                assert!(
-                    core::mem::offset_of!($ty, $field) == offset,
-                    concat!(stringify!($ty), "::", stringify!($field), " is not where the schema puts it")
-                );
-                assert!(core::mem::size_of::<$fty>() % 8 == 0);
-                offset += core::mem::size_of::<$fty>();
-            )+
-            assert!(offset == core::mem::size_of::<$ty>(), concat!(stringify!($ty), " has fields the schema does not list"));
-        };
-
-        impl RecordedSample for $ty {
+/// The MCAP schema name of each recorded type: the ROS form of its versioned type name
+/// (`rsm_hil::Measurement.v1` -> `rsm_hil/msg/Measurement`, a test checks it).
+macro_rules! recorded_samples {
+    ($($ty:ident => $schema:literal),+ $(,)?) => {
+        $(impl RecordedSample for $ty {
             const SCHEMA_NAME: &'static str = $schema;
-
-            fn schema_text() -> String {
-                let mut text = format!(
-                    "# {}: #[repr(C)] sample of rsm-hil, 8-byte fields, little-endian CDR.\n",
-                    <$ty as SampleType>::TYPE_NAME
-                );
-                $(
-                    text.push_str(&<$fty as CdrField>::ros_type());
-                    text.push(' ');
-                    text.push_str(stringify!($field));
-                    text.push('\n');
-                )+
-                text
-            }
-
-            fn encode_body(&self, out: &mut Vec<u8>) {
-                $( CdrField::put(&self.$field, out); )+
-            }
-
-            fn decode_body(body: &[u8]) -> Option<Self> {
-                if body.len() != Self::BODY_LEN {
-                    return None;
-                }
-                let mut rest = body;
-                Some(Self {
-                    $( $field: <$fty as CdrField>::take(&mut rest)?, )+
-                })
-            }
-        }
+        })+
     };
 }
 
-recorded_sample!(Measurement as "rsm_hil/msg/Measurement" {
-    seq: u64,
-    t_sample_ns: u64,
-    i_abc_a: [f64; 3],
-    theta_m_rad: f64,
-    omega_m_rad_s: f64,
-    u_dc_v: f64,
-});
-
-recorded_sample!(Setpoint as "rsm_hil/msg/Setpoint" {
-    seq: u64,
-    torque_ref_nm: f64,
-    speed_ref_rad_s: f64,
-});
-
-recorded_sample!(Actuation as "rsm_hil/msg/Actuation" {
-    seq: u64,
-    u_alpha_beta_v: [f64; 2],
-    duty_abc: [f64; 3],
-    t_ctrl_rx_ns: u64,
-    t_ctrl_tx_ns: u64,
-    ekf_ns: u64,
-    feedback_ns: u64,
-    preparation_ns: u64,
-    qp_iterations: u64,
-    status: u64,
-});
-
-recorded_sample!(ControllerState as "rsm_hil/msg/ControllerState" {
-    seq: u64,
-    i_meas_dq_a: [f64; 2],
-    psi_est_dq_wb: [f64; 2],
-    v_est_dq_v: [f64; 2],
-    i_ref_dq_a: [f64; 2],
-    psi_ref_dq_wb: [f64; 2],
-    u_ref_dq_v: [f64; 2],
-    u_cmd_dq_v: [f64; 2],
-    omega_el_rad_s: f64,
-    u_dc_v: f64,
-    qp_status: u64,
-    qp_iterations: u64,
-});
-
-recorded_sample!(PlantTruth as "rsm_hil/msg/PlantTruth" {
-    seq: u64,
-    t_s: f64,
-    i_dq_a: [f64; 2],
-    psi_dq_wb: [f64; 2],
-    torque_rsm_nm: f64,
-    torque_load_nm: f64,
-    omega_m_rad_s: f64,
-    theta_m_rad: f64,
-    u_dc_v: f64,
-    u_applied_dq_v: [f64; 2],
-});
-
-recorded_sample!(CycleTiming as "rsm_hil/msg/CycleTiming" {
-    seq: u64,
-    t_sample_ns: u64,
-    t_ctrl_rx_ns: u64,
-    t_ctrl_tx_ns: u64,
-    t_act_rx_ns: u64,
-    turnaround_ns: u64,
-    transport_in_ns: u64,
-    ekf_ns: u64,
-    feedback_ns: u64,
-    transport_out_ns: u64,
-    flags: u64,
-    wire_in_ns: u64,
-    wire_out_ns: u64,
-    board_status: u64,
-    frames_lost: u64,
-    frames_duplicated: u64,
-    frames_reordered: u64,
-    frames_bad_crc: u64,
-    frames_malformed: u64,
-    frames_wrong_session: u64,
-    acts_late: u64,
-    acts_missing: u64,
-});
+recorded_samples!(
+    Measurement => "rsm_hil/msg/Measurement",
+    Setpoint => "rsm_hil/msg/Setpoint",
+    Actuation => "rsm_hil/msg/Actuation",
+    ControllerState => "rsm_hil/msg/ControllerState",
+    PlantTruth => "rsm_hil/msg/PlantTruth",
+    CycleTiming => "rsm_hil/msg/CycleTiming",
+);
 
 /// The schema of the previous `CycleTiming` layout (`rsm_hil::CycleTiming.v1`: the first
 /// [`rsm_ipc::CYCLE_TIMING_V1_WORDS`] fields of version 2, all `uint64`), as recordings of
@@ -399,6 +276,68 @@ mod tests {
             "# rsm_hil::Measurement.v1: #[repr(C)] sample of rsm-hil, 8-byte fields, little-endian CDR.\n\
              uint64 seq\nuint64 t_sample_ns\nfloat64[3] i_abc_a\nfloat64 theta_m_rad\n\
              float64 omega_m_rad_s\nfloat64 u_dc_v\n"
+        );
+    }
+
+    rsm_ipc::sample_type! {
+        /// A sample made for this test.
+        pub struct Probe as "rsm_hil::Probe.v1" {
+            /// Sequence number.
+            seq: u64 [""],
+            /// A pair in V.
+            pair_v: [f64; 2] ["V"],
+        }
+    }
+
+    rsm_ipc::sample_type! {
+        /// [`Probe`] with one field added to its definition, and nothing else.
+        pub struct ProbeWithCount as "rsm_hil::ProbeWithCount.v1" {
+            /// Sequence number.
+            seq: u64 [""],
+            /// A pair in V.
+            pair_v: [f64; 2] ["V"],
+            /// The added field, a count.
+            count: u64 [""],
+        }
+    }
+
+    /// A field added to a sample's definition is in its schema and its CDR body without any
+    /// change here: the schema gains exactly its line, the body its word, at its place.
+    #[test]
+    fn an_added_field_is_recorded() {
+        let header = "#[repr(C)] sample of rsm-hil, 8-byte fields, little-endian CDR.\n";
+        assert_eq!(
+            sample_schema_text::<Probe>(),
+            format!("# rsm_hil::Probe.v1: {header}uint64 seq\nfloat64[2] pair_v\n")
+        );
+        assert_eq!(
+            sample_schema_text::<ProbeWithCount>(),
+            format!(
+                "# rsm_hil::ProbeWithCount.v1: {header}uint64 seq\nfloat64[2] pair_v\nuint64 count\n"
+            )
+        );
+        let sample = ProbeWithCount {
+            seq: 3,
+            pair_v: [0.5, -1.0],
+            count: 0x0102_0304_0506_0708,
+        };
+        let mut body = Vec::new();
+        encode_sample_body(&sample, &mut body);
+        let mut expected = Vec::new();
+        expected.extend_from_slice(&3u64.to_le_bytes());
+        expected.extend_from_slice(&0.5f64.to_le_bytes());
+        expected.extend_from_slice(&(-1.0f64).to_le_bytes());
+        expected.extend_from_slice(&[8, 7, 6, 5, 4, 3, 2, 1]);
+        assert_eq!(body, expected);
+        assert_eq!(decode_sample_body::<ProbeWithCount>(&body), Some(sample));
+        assert_eq!(decode_sample_body::<ProbeWithCount>(&body[..24]), None);
+        assert_eq!(decode_sample_body::<Probe>(&body), None);
+        assert_eq!(
+            decode_sample_body::<Probe>(&body[..24]),
+            Some(Probe {
+                seq: 3,
+                pair_v: [0.5, -1.0]
+            })
         );
     }
 }

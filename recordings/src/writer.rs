@@ -83,6 +83,22 @@ pub struct WriteError {
     pub source: mcap::McapError,
 }
 
+impl WriteError {
+    /// The innermost reason: for an I/O failure the OS's message (e.g. `No space left on
+    /// device (os error 28)`), otherwise the MCAP error's.
+    pub fn reason(&self) -> String {
+        mcap_reason(&self.source)
+    }
+}
+
+/// The innermost reason of an MCAP error (the I/O error inside, if it is one).
+fn mcap_reason(source: &mcap::McapError) -> String {
+    match source {
+        mcap::McapError::Io(e) => e.to_string(),
+        other => other.to_string(),
+    }
+}
+
 /// Failure to finish a recording.
 #[derive(Debug, thiserror::Error)]
 pub enum FinishError {
@@ -104,6 +120,16 @@ pub enum FinishError {
         #[source]
         source: std::io::Error,
     },
+}
+
+impl FinishError {
+    /// The innermost reason, as [`WriteError::reason`].
+    pub fn reason(&self) -> String {
+        match self {
+            FinishError::Mcap { source, .. } => mcap_reason(source),
+            FinishError::Io { source, .. } => source.to_string(),
+        }
+    }
 }
 
 /// Messages written per stream.
@@ -273,18 +299,32 @@ impl<W: Write + Seek> RecordingWriter<W> {
         self.finish_into_inner().map(|(_, counts)| counts)
     }
 
-    /// [`RecordingWriter::finish`], handing back the output stream.
+    /// [`RecordingWriter::finish`], handing back the output stream. If finishing fails, the
+    /// MCAP writer writes nothing more (the file reads as truncated where the failure cut
+    /// it).
     pub fn finish_into_inner(mut self) -> Result<(W, WrittenCounts), FinishError> {
-        self.mcap.finish().map_err(|source| FinishError::Mcap {
-            path: self.path.clone(),
-            source,
-        })?;
+        if let Err(source) = self.mcap.finish() {
+            let path = self.path.clone();
+            // The MCAP writer would try to finish again when dropped, writing the summary
+            // once more after the part that failed: hand its output back untouched instead.
+            drop(self.abandon());
+            return Err(FinishError::Mcap { path, source });
+        }
         let mut out = self.mcap.into_inner();
         out.flush().map_err(|source| FinishError::Io {
             path: self.path.clone(),
             source,
         })?;
         Ok((out, self.counts))
+    }
+
+    /// Gives up the recording (after a write error): hands back the output stream without
+    /// writing anything more to it (no last chunk, no summary, no footer), so the output
+    /// holds exactly what was written before, which [`crate::read_recording`] reads as a
+    /// truncated recording. Of a [`std::io::BufWriter`], take the file with `into_parts`
+    /// to keep its unwritten bytes out too.
+    pub fn abandon(self) -> W {
+        self.mcap.into_inner()
     }
 }
 
@@ -309,4 +349,152 @@ fn add_channel<W: Write + Seek>(
         MESSAGE_ENCODING,
         &BTreeMap::from([(TYPE_NAME_KEY.to_owned(), schema.type_name.to_owned())]),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::{Cursor, Seek, SeekFrom, Write};
+
+    use rsm_ipc::{Measurement, Setpoint};
+
+    use super::*;
+    use crate::read_recording_bytes;
+
+    /// A disk of `capacity` bytes: a write is cut at the capacity, and the next one fails
+    /// with `ENOSPC`, as a full filesystem does.
+    struct SmallDisk {
+        bytes: Cursor<Vec<u8>>,
+        capacity: u64,
+    }
+
+    impl Write for SmallDisk {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            let room = self.capacity.saturating_sub(self.bytes.position());
+            if room == 0 && !buf.is_empty() {
+                return Err(std::io::Error::from_raw_os_error(ENOSPC));
+            }
+            let n = buf.len().min(usize::try_from(room).unwrap_or(usize::MAX));
+            self.bytes.write(&buf[..n])
+        }
+
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Seek for SmallDisk {
+        fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+            self.bytes.seek(pos)
+        }
+    }
+
+    /// `ENOSPC` on Linux.
+    const ENOSPC: i32 = 28;
+
+    fn info() -> RecordingInfo {
+        RecordingInfo {
+            run_id: "full-disk".to_owned(),
+            config_toml: "# test\n".to_owned(),
+        }
+    }
+
+    /// A disk that fills in the middle of a chunk: the write fails with the OS's reason,
+    /// and the bytes that reached the disk, abandoned as they are, read back as a truncated
+    /// recording holding every sample of every chunk completed before the failure (all
+    /// that was flushed) without a gap in `seq`, and nothing after the failure.
+    #[test]
+    fn a_disk_full_mid_chunk_leaves_every_flushed_sample_readable() {
+        // Two samples a cycle take about 40 bytes compressed: a 100 kB disk fills after
+        // about 2400 cycles, inside a chunk (flushed every 500 cycles).
+        let disk = SmallDisk {
+            bytes: Cursor::new(Vec::new()),
+            capacity: 100_000,
+        };
+        let options = WriterOptions {
+            chunk_size_bytes: 64 * 1024,
+        };
+        let mut writer = RecordingWriter::new(disk, &info(), &options).expect("header fits");
+        let mut flushed = 0u64;
+        let mut failure = None;
+        for seq in 0..4000u64 {
+            let m = Measurement {
+                seq,
+                t_sample_ns: seq * 250_000,
+                ..Measurement::default()
+            };
+            let s = Setpoint {
+                seq,
+                ..Setpoint::default()
+            };
+            let written = writer
+                .write(&s, seq)
+                .and_then(|()| writer.write(&m, seq))
+                .and_then(|()| {
+                    if seq % 500 == 499 {
+                        writer.flush()
+                    } else {
+                        Ok(())
+                    }
+                });
+            match written {
+                Ok(()) if seq % 500 == 499 => flushed = seq + 1,
+                Ok(()) => {}
+                Err(e) => {
+                    failure = Some((seq, e.reason()));
+                    break;
+                }
+            }
+        }
+        let (failed_at, reason) = failure.expect("the disk fills before the end");
+        assert!(
+            reason.contains("No space left on device"),
+            "the OS's reason: {reason}"
+        );
+        assert!(
+            (1000..4000).contains(&failed_at),
+            "the disk fills mid-run: at cycle {failed_at}"
+        );
+        let bytes = writer.abandon().bytes.into_inner();
+        assert_eq!(bytes.len(), 100_000, "the disk is full, nothing after it");
+        let recording = read_recording_bytes(&bytes).expect("a truncated recording reads");
+        assert!(!recording.integrity.complete);
+        for seqs in [
+            recording
+                .samples::<Measurement>()
+                .map(|m| m.seq)
+                .collect::<Vec<_>>(),
+            recording.samples::<Setpoint>().map(|s| s.seq).collect(),
+        ] {
+            let n = seqs.len() as u64;
+            assert!(
+                (flushed..=failed_at).contains(&n),
+                "{n} samples read: at least the {flushed} flushed, none after cycle {failed_at}"
+            );
+            assert!(seqs.iter().zip(0..).all(|(&s, i)| s == i), "no gap in seq");
+        }
+    }
+
+    /// Finishing on a full disk fails (never panics) with the OS's reason.
+    #[test]
+    fn a_finish_on_a_full_disk_fails_with_the_reason() {
+        let disk = SmallDisk {
+            bytes: Cursor::new(Vec::new()),
+            capacity: 6_000,
+        };
+        let mut writer =
+            RecordingWriter::new(disk, &info(), &WriterOptions::default()).expect("header fits");
+        for seq in 0..200u64 {
+            writer
+                .write(
+                    &Measurement {
+                        seq,
+                        ..Measurement::default()
+                    },
+                    seq,
+                )
+                .expect("in the open chunk");
+        }
+        let err = writer.finish().expect_err("the last chunk does not fit");
+        assert!(err.reason().contains("No space left on device"), "{err}");
+    }
 }

@@ -1,13 +1,16 @@
 //! `recorder`: the recorder process of the HIL set ([`rsm_hil::hil::recorder`]). Prints
 //! `ready` when it subscribes to every stream and, at the end, its summary as one JSON
-//! line. Exit codes: 0 done, 1 error, 2 bad input.
+//! line. Exit codes: 0 done, 1 error, 2 bad input, 4 the run went through but its recording
+//! failed (the summary is printed, the error on stderr).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
 use rsm_hil::hil::READY_LINE;
-use rsm_hil::hil::recorder::{PROGRESS_PREFIX, RecorderError, run_recorder_with_progress};
+use rsm_hil::hil::recorder::{
+    PROGRESS_PREFIX, RECORDING_FAILED_EXIT_CODE, RecorderError, run_recorder_with_progress,
+};
 use rsm_hil::hil::setup::{ProcessArgs, ProcessSetup};
 
 /// The recorder of the HIL process set: every sample of every stream into one MCAP file
@@ -55,7 +58,13 @@ fn main() -> ExitCode {
     ) {
         Ok(summary) => {
             println!("{}", serde_json::to_string(&summary).unwrap_or_default());
-            ExitCode::SUCCESS
+            match &summary.recording_error {
+                Some(e) => {
+                    eprintln!("recorder: error: {e}");
+                    ExitCode::from(RECORDING_FAILED_EXIT_CODE)
+                }
+                None => ExitCode::SUCCESS,
+            }
         }
         Err(e) => {
             let code = match e {

@@ -19,14 +19,15 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use rsm_config::Config;
+use rsm_config::{Config, NmpcConfig};
 use rsm_controller::actuation::elapsed_ns;
+use rsm_hil::loader::machine_and_scenario;
 use rsm_hil::simulation::{CycleRecord, Simulation, controller_name};
 use rsm_ipc::{LatencyHistogram, LatencySummary};
 use serde::Serialize;
 
-use super::plant::ArgumentError;
-use super::simulate::{apply_selection, load_setup};
+use super::error::ArgumentError;
+use super::selection::apply_selection;
 
 /// Subcommands of `rsm-hil bench`.
 #[derive(Debug, Subcommand)]
@@ -50,8 +51,8 @@ pub struct BenchControllerArgs {
     /// Scenario name or file (default `paper-157`).
     #[arg(long, value_name = "NAME|FILE", default_value = "paper-157")]
     pub scenario: String,
-    /// Shooting intervals N of the NMPC (1..=20; default: the configuration's), with the
-    /// configured horizon.
+    /// Shooting intervals N of the NMPC (in the range of `controller.nmpc.shooting_intervals`,
+    /// 1..=20; default: the configuration's), with the configured horizon.
     #[arg(long, value_name = "N")]
     pub shooting_intervals: Option<usize>,
     /// Print only JSON: {"controller", "scenario", "shooting_intervals", "cycles",
@@ -145,20 +146,14 @@ fn clock_cost_ns() -> u64 {
 fn controller(args: &BenchControllerArgs) -> anyhow::Result<()> {
     let mut config = Config::load(&args.config)?;
     apply_selection(&mut config, Some(&args.scenario), None)?;
-    let (mut config, machine, scenario) = load_setup(config, &args.config)?;
+    let (machine, scenario) = machine_and_scenario(&config)?;
     if let Some(n) = args.shooting_intervals {
-        config.controller.nmpc.shooting_intervals = n;
-        if let Some(problem) = config
-            .problems()
-            .into_iter()
-            .find(|p| p.key == "controller.nmpc.shooting_intervals")
-        {
-            return Err(ArgumentError {
-                option: "shooting-intervals",
-                message: format!("{n}: {}", problem.reason),
-            }
-            .into());
-        }
+        config.controller.nmpc.shooting_intervals = NmpcConfig::SHOOTING_INTERVALS
+            .check_usize(n)
+            .map_err(|reason| ArgumentError {
+            option: "shooting-intervals",
+            message: format!("{n}: {reason}"),
+        })?;
     }
     let simulation =
         Simulation::new(&config, &machine, scenario).context("cannot set up the closed loop")?;

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Subcommand;
 use rsm_config::{Config, ControllerKind, Scenario};
-use rsm_machine::fem::MachineData;
+use rsm_hil::loader::machine_data;
 use rsm_machine::greybox::GreyBoxFlux;
 
 /// Subcommands of `rsm-hil config`.
@@ -50,8 +50,7 @@ pub fn run(command: ConfigCommand) -> anyhow::Result<()> {
 
 fn check(file: &std::path::Path) -> anyhow::Result<()> {
     let config = Config::load(file)?;
-    let machine = MachineData::load(&config.machine.data_file)
-        .with_context(|| format!("{}: machine.data_file", file.display()))?;
+    let machine = machine_data(&config)?;
     if config.controller.kind == ControllerKind::Nmpc {
         GreyBoxFlux::load(&config.controller.model.flux_fit_file)
             .with_context(|| format!("{}: controller.model.flux_fit_file", file.display()))?;

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod config;
+pub mod error;
 pub mod fit_flux;
 pub mod io_endpoint;
 pub mod mtpa;
@@ -9,6 +10,7 @@ pub mod plant;
 pub mod replay;
 pub mod report;
 pub mod run;
+pub mod selection;
 pub mod simulate;
 pub mod speed_limit;
 pub mod sweep;
@@ -20,14 +22,19 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
         cause.is::<rsm_config::ConfigError>()
             || cause.is::<rsm_machine::fem::MachineDataError>()
             || cause.is::<rsm_machine::greybox::GreyBoxFileError>()
-            || cause.is::<plant::InputError>()
-            || cause.is::<plant::ArgumentError>()
+            || cause.is::<rsm_hil::loader::LoadError>()
+            || cause.is::<rsm_hil::open_loop::InputError>()
+            || cause.is::<error::ArgumentError>()
             || cause.is::<rsm_plant::PlantError>()
             || cause.is::<rsm_hil::simulation::SimulationError>()
             || cause.is::<rsm_recordings::ReadError>()
             || cause.is::<rsm_hil::replay::RecordingInputError>()
             || cause.is::<rsm_hil::sweep::plan::SweepFileError>()
             || cause.is::<rsm_hil::sweep::run::TrialFileError>()
+            || cause.is::<rsm_ipc::names::RunIdError>()
+            || cause
+                .downcast_ref::<rsm_hil::hil::launcher::LaunchError>()
+                .is_some_and(rsm_hil::hil::launcher::LaunchError::is_bad_input)
             || cause
                 .downcast_ref::<rsm_hil::sweep::report::ReportError>()
                 .is_some_and(rsm_hil::sweep::report::ReportError::is_bad_input)

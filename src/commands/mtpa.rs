@@ -8,6 +8,8 @@ use rsm_machine::fem::{FemFluxMap, Interpolation, MachineData};
 use rsm_machine::mtpa::{MtpaPoint, MtpaTable};
 use serde::Serialize;
 
+use super::error::parse_positive;
+
 /// Arguments of `rsm-hil mtpa` (the help text is the subcommand's doc in `main.rs`).
 #[derive(Debug, Args)]
 pub struct MtpaArgs {
@@ -84,13 +86,4 @@ fn parse_points(text: &str) -> Result<usize, String> {
         return Err(format!("at least 2 points needed, got {points}"));
     }
     Ok(points)
-}
-
-/// A finite number > 0 (shared with `speed-limit`).
-pub fn parse_positive(text: &str) -> Result<f64, String> {
-    let value: f64 = text.parse().map_err(|err| format!("{err}"))?;
-    if !(value.is_finite() && value > 0.0) {
-        return Err(format!("must be a finite number > 0, got {value}"));
-    }
-    Ok(value)
 }

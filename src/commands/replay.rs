@@ -1,16 +1,18 @@
 //! `rsm-hil replay`: republish a recording's inputs to a live controller, or re-run a
 //! controller in-process against them (`--rerun`).
 
+use std::io::IsTerminal as _;
 use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
 use rsm_config::Config;
 use rsm_controller::build_controller;
-use rsm_hil::replay::republish::{Pacing, RepublishOptions, republish};
-use rsm_hil::replay::{LoadedRecording, RerunReport, open_recording, rerun};
+use rsm_hil::loader::machine_data;
+use rsm_hil::replay::republish::{Pacing, RepublishOptions, republish_with_progress};
+use rsm_hil::replay::rerun::rerun_with_progress;
+use rsm_hil::replay::{LoadedRecording, RerunReport, open_recording};
 use rsm_ipc::{RunId, Stream};
-use rsm_machine::fem::MachineData;
 
 /// Arguments of `rsm-hil replay`.
 #[derive(Debug, Args)]
@@ -82,10 +84,20 @@ fn run_rerun(args: &ReplayArgs, loaded: &LoadedRecording) -> anyhow::Result<()> 
         Some(path) => Config::load(path)?,
         None => loaded.stored_config()?,
     };
-    let machine = MachineData::load(&config.machine.data_file)?;
+    let machine = machine_data(&config)?;
     let mut controller = build_controller(&config, &machine)
         .with_context(|| format!("cannot build the controller of {}", config.file().display()))?;
-    let report = rerun(&loaded.recording, &mut controller);
+    // The status line: on a terminal only, never with --json (stdout stays the report).
+    let bar = (!args.json && std::io::stdout().is_terminal()).then(|| count_bar(0, "cycles"));
+    let report = rerun_with_progress(&loaded.recording, &mut controller, &mut |done, total| {
+        if let Some(bar) = &bar {
+            bar.set_length(total);
+            bar.set_position(done);
+        }
+    });
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
     if args.json {
         println!(
             "{}",
@@ -166,16 +178,43 @@ fn run_republish(args: &ReplayArgs, loaded: &LoadedRecording) -> anyhow::Result<
     };
     eprintln!("republishing on run id {run_id}");
     let options = RepublishOptions::new(pacing, run_id, args.record.clone(), args.timeout_s)?;
-    let summary = republish(loaded, &options)?;
+    let bar = std::io::stdout()
+        .is_terminal()
+        .then(|| count_bar(0, "measurements"));
+    let result = republish_with_progress(loaded, &options, &mut |p| {
+        if let Some(bar) = &bar {
+            bar.set_length(p.total);
+            bar.set_position(p.published);
+            bar.set_message(format!("{} answered", p.answered));
+        }
+    });
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    let summary = result?;
     println!("{summary}");
     Ok(())
+}
+
+/// The status line of a replay: elapsed, `pos/len UNIT`, the remaining time and a message;
+/// on stdout, which the caller has checked is a terminal; cleared before the result.
+fn count_bar(len: u64, unit: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::with_draw_target(
+        Some(len),
+        indicatif::ProgressDrawTarget::stdout_with_hz(5),
+    );
+    if let Ok(style) = indicatif::ProgressStyle::with_template(&format!(
+        "{{elapsed_precise}} [{{bar:24}}] {{pos}}/{{len}} {unit}, {{eta}} left {{msg}}"
+    )) {
+        bar.set_style(style.progress_chars("=> "));
+    }
+    bar
 }
 
 /// `rsm-hil replay FILE --live`: the recording over the Foxglove WebSocket protocol, with a
 /// status line on a terminal.
 fn run_live(args: &ReplayArgs, loaded: &LoadedRecording, address: &str) -> anyhow::Result<()> {
     use rsm_hil::hil::live::{LiveServer, app_url, message_count, serve_recording};
-    use std::io::IsTerminal as _;
     let address: std::net::SocketAddr = address
         .parse()
         .with_context(|| format!("--live {address}: expected ADDR:PORT, e.g. 127.0.0.1:8765"))?;
@@ -190,18 +229,9 @@ fn run_live(args: &ReplayArgs, loaded: &LoadedRecording, address: &str) -> anyho
         app_url(live.address())
     );
     let total = message_count(&loaded.recording);
-    let bar = std::io::stdout().is_terminal().then(|| {
-        let bar = indicatif::ProgressBar::with_draw_target(
-            Some(total),
-            indicatif::ProgressDrawTarget::stdout_with_hz(5),
-        );
-        if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:24}] {pos}/{len} messages, {eta} left",
-        ) {
-            bar.set_style(style.progress_chars("=> "));
-        }
-        bar
-    });
+    let bar = std::io::stdout()
+        .is_terminal()
+        .then(|| count_bar(total, "messages"));
     let mut on_progress = |sent: u64| {
         if let Some(bar) = &bar {
             bar.set_position(sent);

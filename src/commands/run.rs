@@ -12,10 +12,11 @@ use rsm_hil::hil::bridge::WireReport;
 use rsm_hil::hil::launcher::{
     LaunchOptions, LiveOptions, PlantSide, RunOutcome, launch_observed, sibling_bin_dir,
 };
-use rsm_hil::hil::recorder::{PercentilesUs, RecorderSummary, RunProgress};
+use rsm_hil::hil::recorder::{RecorderSummary, RunProgress};
 use rsm_hil::simulation::{controller_name, cycle_count};
+use serde::Serialize;
 
-use crate::commands::simulate::RunSelection;
+use super::selection::RunSelection;
 
 /// How the plant paces the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -70,8 +71,10 @@ pub struct RunArgs {
     /// cycles before which the plant waited for the recorder), "safe_state",
     /// "turnaround_us": {"p50", "p99", "p999", "max"}, "transport_in_us", "ekf_us",
     /// "feedback_us", "transport_out_us" (each as turnaround_us),
-    /// "turnaround_histogram_25us", "rms_current_error_a", "lost_samples",
-    /// "unanswered_measurements", "wire_skipped_periods", "recording",
+    /// "turnaround_histogram_25us", "rms_current_error_a", "samples" (per stream),
+    /// "lost_samples", "unanswered_measurements", "wire_skipped_periods", "wire_in_us",
+    /// "wire_out_us" (the recorder's, as turnaround_us; every key of the recorder's
+    /// summary is there under its own name), "recording",
     /// "recording_bytes", "wall_s" (from the plant's start), "loop_s" (the plant's loop), "stop_ms",
     /// "failure", "interrupted", "plant" ("emulator" or "bridge"), "wire" (bridge runs, else
     /// null: {"endpoint", "session_id", "meas_received", "frames_lost", "frames_duplicated",
@@ -91,6 +94,10 @@ pub struct RunArgs {
     #[arg(long, value_name = "N", requires = "live", default_value_t = 1,
           value_parser = clap::value_parser!(u64).range(1..))]
     pub live_decimate: u64,
+    /// Run id: part of every service name of the run (default: a fresh one). A run id in
+    /// use (another run's, or processes on its services) is refused, exit code 2.
+    #[arg(long, value_name = "ID")]
+    pub run_id: Option<String>,
 }
 
 /// The configuration of `args` with its overrides applied and checked.
@@ -103,20 +110,7 @@ fn resolve_config(args: &RunArgs) -> anyhow::Result<Config> {
         };
     }
     if let Some(rate_hz) = args.rate_hz {
-        config.run.rate_hz = rate_hz;
-        let period_s = 1.0 / rate_hz;
-        if rate_hz.is_finite() && rate_hz > 0.0 {
-            config.run.deadline_budget_s = config.run.deadline_budget_s.min(period_s);
-            config.run.wait.spin_margin_s = config.run.wait.spin_margin_s.min(0.5 * period_s);
-            config.run.wait.futex_spin_s = config.run.wait.futex_spin_s.min(0.5 * period_s);
-            // The plant's internal step must divide the period: the largest such step not
-            // above the configured one.
-            let step_s = config.plant.internal_step_s;
-            if step_s > 0.0 {
-                let steps = (period_s / step_s * (1.0 - 1e-12)).ceil().max(1.0);
-                config.plant.internal_step_s = period_s / steps;
-            }
-        }
+        config.set_rate_hz(rate_hz);
     }
     let problems = config.problems();
     if !problems.is_empty() {
@@ -189,7 +183,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         cycles,
         recording,
         bin_dir: sibling_bin_dir().context("cannot locate the rsm-hil executable")?,
-        run_id: None,
+        run_id: args
+            .run_id
+            .as_deref()
+            .map(rsm_ipc::RunId::new)
+            .transpose()
+            .context("--run-id")?,
         plant_side: match args.plant {
             PlantArg::Emulator => {
                 if args.endpoint.is_some() {
@@ -250,7 +249,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         rate_hz: config.run.rate_hz,
     };
     if args.json {
-        println!("{}", summary_json(&header, &outcome));
+        println!("{}", summary_json(&header, &outcome)?);
     } else {
         print!("{}", summary_table(&header, &outcome));
     }
@@ -298,6 +297,8 @@ pub(crate) fn run_message(p: &RunProgress) -> String {
     )
 }
 
+/// The run's identity in the summary.
+#[derive(Serialize)]
 struct Header<'a> {
     mode: &'static str,
     plant: &'static str,
@@ -306,75 +307,65 @@ struct Header<'a> {
     rate_hz: f64,
 }
 
-fn percentiles_json(p: &PercentilesUs) -> serde_json::Value {
-    serde_json::json!({"p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max})
+/// The `--json` summary: the header, the recorder's [`RecorderSummary`] (every field, by
+/// its serde names) and the launcher's outcome.
+#[derive(Serialize)]
+struct SummaryJson<'a> {
+    run_id: String,
+    #[serde(flatten)]
+    header: &'a Header<'a>,
+    #[serde(flatten)]
+    summary: &'a RecorderSummary,
+    overruns: Option<u64>,
+    recorder_holds: Option<u64>,
+    recording: Option<String>,
+    recording_bytes: Option<u64>,
+    wall_s: f64,
+    loop_s: Option<f64>,
+    stop_ms: Option<f64>,
+    failure: Option<String>,
+    interrupted: bool,
+    wire: Option<WireJson<'a>>,
 }
 
-fn summary_json(h: &Header, o: &RunOutcome) -> serde_json::Value {
+/// The wire's counters ([`WireReport`], by its serde names) and its share of the
+/// turnaround (bridge runs).
+#[derive(Serialize)]
+struct WireJson<'a> {
+    #[serde(flatten)]
+    report: &'a WireReport,
+    wire_share_p50: f64,
+}
+
+fn summary_json(h: &Header, o: &RunOutcome) -> anyhow::Result<String> {
     let s = o.summary.clone().unwrap_or_default();
-    serde_json::json!({
-        "run_id": o.run_id.to_string(),
-        "mode": h.mode,
-        "controller": h.controller,
-        "scenario": h.scenario,
-        "rate_hz": h.rate_hz,
-        "cycles": s.cycles,
-        "deadline_misses": s.deadline_misses,
-        "fallback_periods": s.fallback_periods,
-        "overruns": o.plant.map(|p| p.overruns),
-        "recorder_holds": o.plant.map(|p| p.recorder_holds),
-        "safe_state": s.safe_state,
-        "safe_state_seq": s.safe_state_seq,
-        "turnaround_us": percentiles_json(&s.turnaround_us),
-        "transport_in_us": percentiles_json(&s.transport_in_us),
-        "ekf_us": percentiles_json(&s.ekf_us),
-        "feedback_us": percentiles_json(&s.feedback_us),
-        "transport_out_us": percentiles_json(&s.transport_out_us),
-        "turnaround_histogram_25us": s.turnaround_histogram_25us,
-        "rms_current_error_a": s.rms_current_error_a,
-        "lost_samples": s.lost_samples,
-        "unanswered_measurements": s.unanswered_measurements,
-        "wire_skipped_periods": s.wire_skipped_periods,
-        "recording": o.recording.as_ref().map(|p| p.display().to_string()),
-        "recording_bytes": o.recording_bytes,
-        "wall_s": o.wall_s,
-        "loop_s": o.plant.map(|p| p.loop_s),
-        "stop_ms": o.stop_ms,
-        "failure": o.failure.as_ref().map(|f| format!("{} (pid {}): {}", f.process, f.pid, f.status)),
-        "interrupted": o.interrupted,
-        "plant": h.plant,
-        "wire": o.plant.and_then(|p| p.wire).map(|w| wire_json(&w, &s)),
-    })
-}
-
-/// The wire's counters and its share of the turnaround (bridge runs).
-fn wire_json(w: &WireReport, s: &RecorderSummary) -> serde_json::Value {
-    let share = if s.turnaround_us.p50 > 0.0 {
-        (w.wire_in_us.p50 + w.wire_out_us.p50) / s.turnaround_us.p50
-    } else {
-        0.0
+    let wire = o.plant.as_ref().and_then(|p| p.wire.as_ref());
+    let json = SummaryJson {
+        run_id: o.run_id.to_string(),
+        header: h,
+        summary: &s,
+        overruns: o.plant.map(|p| p.overruns),
+        recorder_holds: o.plant.map(|p| p.recorder_holds),
+        recording: o.recording.as_ref().map(|p| p.display().to_string()),
+        recording_bytes: o.recording_bytes,
+        wall_s: o.wall_s,
+        loop_s: o.plant.map(|p| p.loop_s),
+        stop_ms: o.stop_ms,
+        failure: o
+            .failure
+            .as_ref()
+            .map(|f| format!("{} (pid {}): {}", f.process, f.pid, f.status)),
+        interrupted: o.interrupted,
+        wire: wire.map(|w| WireJson {
+            report: w,
+            wire_share_p50: if s.turnaround_us.p50 > 0.0 {
+                (w.wire_in_us.p50 + w.wire_out_us.p50) / s.turnaround_us.p50
+            } else {
+                0.0
+            },
+        }),
     };
-    serde_json::json!({
-        "endpoint": w.endpoint.map(|e| e.to_string()),
-        "session_id": w.session_id,
-        "meas_received": w.meas_received,
-        "frames_lost": w.frames_lost,
-        "frames_duplicated": w.frames_duplicated,
-        "frames_reordered": w.frames_reordered,
-        "frames_bad_crc": w.frames_bad_crc,
-        "frames_malformed": w.frames_malformed,
-        "frames_wrong_session": w.frames_wrong_session,
-        "acts_sent": w.acts_sent,
-        "acts_not_sent": w.acts_not_sent,
-        "acts_late": w.acts_late,
-        "acts_missing": w.acts_missing,
-        "periods_held": w.periods_held,
-        "periods_zeroed": w.periods_zeroed,
-        "wire_in_us": percentiles_json(&w.wire_in_us),
-        "wire_out_us": percentiles_json(&w.wire_out_us),
-        "turnaround_us": percentiles_json(&w.turnaround_us),
-        "wire_share_p50": share,
-    })
+    serde_json::to_string(&json).context("cannot serialise the summary")
 }
 
 fn summary_table(h: &Header, o: &RunOutcome) -> String {

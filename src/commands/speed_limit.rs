@@ -10,7 +10,7 @@ use rsm_machine::mtpa::mtpa_point;
 use rsm_machine::speed_limit::speed_limit;
 use serde::Serialize;
 
-use super::mtpa::parse_positive;
+use super::error::parse_positive;
 
 /// Arguments of `rsm-hil speed-limit` (the help text is the subcommand's doc in
 /// `main.rs`).

@@ -53,7 +53,7 @@ use crate::hil::endpoint::{is_timeout, measurement_from_wire, truth_from_wire};
 use crate::hil::launcher::BRIDGE_NAME;
 use crate::hil::plant::{
     CONNECT_TIMEOUT, IpcLink, LOCKSTEP_ANSWER_TIMEOUT, PlantLink, PlantOptions, PlantProcessError,
-    PlantReport,
+    PlantReport, SafeStateReason,
 };
 use crate::hil::recorder::PercentilesUs;
 use crate::hil::setup::{ProcessSetup, Role, report_warnings};
@@ -68,6 +68,8 @@ const SEND_MARGIN_NS: u64 = 20_000;
 const SLICE_NS: u64 = 1_000_000;
 /// Detail of a BYE `ERROR` sent because the controller is gone.
 pub const BYE_DETAIL_CONTROLLER_GONE: u32 = 1;
+/// Detail of a BYE `ERROR` sent because a second `Actuation` publisher is on the run.
+pub const BYE_DETAIL_FOREIGN_PUBLISHER: u32 = 2;
 
 /// Options of the bridge process beyond the configuration.
 #[derive(Debug, Clone, PartialEq)]
@@ -626,13 +628,31 @@ fn bridge_loop(
         last_rx_ns = t_rx_ns;
         let k = header.period;
         if let Some(cycle) = open.take() {
-            let timing = close_cycle(board, &cycle, &meas, budget_ns);
+            let mut timing = close_cycle(board, &cycle, &meas, budget_ns);
+            // Exactly one controller drives the machine (as in the plant's loop): a second
+            // actuation publisher ends the session in the board's safe state.
+            let foreign = link.foreign_actuation_publishers();
+            if foreign.is_some() {
+                timing.flags |= cycle_flags::SAFE_STATE;
+            }
             link.publish_timing(&timing)?;
             if timing.flags & cycle_flags::DEADLINE_MISSED != 0 {
                 report.deadline_misses += 1;
             }
             if timing.flags & cycle_flags::HELD != 0 {
                 report.fallback_periods += 1;
+            }
+            if let Some(publishers) = foreign {
+                send_bye_error(board, BYE_DETAIL_FOREIGN_PUBLISHER)?;
+                return Err(BridgeError::SafeState {
+                    endpoint: board.endpoint,
+                    seq: cycle.seq as i64,
+                    why: SafeStateReason::ForeignActuationPublisher {
+                        publishers,
+                        pids: link.actuation_publisher_pids(),
+                    }
+                    .to_string(),
+                });
             }
         }
         if meas.board_status & board_status::WATCHDOG_SAFE_STATE != 0 {
@@ -735,6 +755,13 @@ fn wait_lockstep(
 /// Tells the board the controller is gone (BYE `ERROR`): it enters its safe state at the
 /// first period without an ACT.
 fn tell_controller_gone(board: &mut Board) -> Result<bool, BridgeError> {
+    send_bye_error(board, BYE_DETAIL_CONTROLLER_GONE)?;
+    Ok(true)
+}
+
+/// Sends BYE `ERROR` with `detail`: the board enters its safe state at the first period
+/// without an ACT.
+fn send_bye_error(board: &mut Board, detail: u32) -> Result<(), BridgeError> {
     let bye = Frame {
         header: Header {
             session_id: board.session_id,
@@ -743,11 +770,11 @@ fn tell_controller_gone(board: &mut Board) -> Result<bool, BridgeError> {
         },
         payload: Payload::Bye(Bye {
             reason: bye_reason::ERROR,
-            detail: BYE_DETAIL_CONTROLLER_GONE,
+            detail,
         }),
     };
     board.send(&bye)?;
-    Ok(true)
+    Ok(())
 }
 
 fn safe_state_reason(reason: u32, controller_gone: bool) -> String {

@@ -41,7 +41,10 @@ pub enum ControllerStop {
 pub struct ControllerReport {
     /// Measurements answered.
     pub cycles: u64,
-    /// Measurements that were replaced by a newer one before the controller read them.
+    /// Measurements that were replaced by a newer one before the controller read them: the
+    /// gaps in the sequence numbers it read (its subscriber holds the newest sample only, so
+    /// a replaced one is never seen; a stalled controller skips every measurement of the
+    /// stall but the last).
     pub skipped_measurements: u64,
     /// Why it stopped.
     pub stop: ControllerStop,
@@ -120,6 +123,8 @@ fn control_loop(
     let mut setpoint = Setpoint::default();
     let mut expected_ns = monotonic_now_ns();
     let mut last_rx_ns: Option<u64> = None;
+    // The sequence number the next measurement has when none is skipped.
+    let mut next_seq = 0_u64;
     loop {
         let timeout_ns = monotonic_now_ns().saturating_add(WAIT_SLICE_NS);
         let waited = match ports.measurements.wait(expected_ns, timeout_ns) {
@@ -139,7 +144,8 @@ fn control_loop(
         };
         let t_ctrl_rx_ns = monotonic_now_ns();
         let measurement = latest.sample;
-        report.skipped_measurements += latest.skipped;
+        report.skipped_measurements += measurement.seq.saturating_sub(next_seq);
+        next_seq = measurement.seq.saturating_add(1);
         if let Some(s) = ports.setpoints.receive_latest()? {
             setpoint = s.sample;
         }

@@ -38,7 +38,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::hil::monitor::{Received, SafeStateCause};
 use crate::hil::plant::{PlantLink, PlantProcessError, PlantReport, run_plant_loop};
-use crate::hil::setup::ProcessSetup;
+use crate::hil::setup::{ProcessSetup, Role};
 use crate::simulation::zero_actuation;
 
 /// How long the endpoint waits for a HELLO before it gives up (a board would wait forever;
@@ -111,6 +111,30 @@ fn catch_stop_signals() {
         // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
         unsafe { libc::signal(signal, handler as libc::sighandler_t) };
     }
+}
+
+/// What a host's BYE says (the details are those of the rsm-hil host,
+/// `docs/wire-protocol.md` section 2.7).
+fn host_bye_text(bye: &Bye) -> String {
+    let reason = match bye.reason {
+        bye_reason::SHUTDOWN => "SHUTDOWN",
+        bye_reason::PEER_SILENT => "PEER_SILENT",
+        bye_reason::ERROR => "ERROR",
+        bye_reason::VERSION_UNSUPPORTED => "VERSION_UNSUPPORTED",
+        bye_reason::HELLO_REJECTED => "HELLO_REJECTED",
+        _ => "an unknown reason",
+    };
+    let detail = match (bye.reason, bye.detail) {
+        (bye_reason::ERROR, crate::hil::bridge::BYE_DETAIL_CONTROLLER_GONE) => {
+            " (the host's controller is gone)"
+        }
+        (bye_reason::ERROR, crate::hil::bridge::BYE_DETAIL_FOREIGN_PUBLISHER) => {
+            " (a second Actuation publisher appeared on the host's run: exactly one \
+             controller may drive the machine)"
+        }
+        _ => "",
+    };
+    format!("BYE {reason} {}, detail {}{detail}", bye.reason, bye.detail)
 }
 
 /// A session id: never 0, different for every start (the clock and the pid).
@@ -211,6 +235,16 @@ pub fn run_endpoint(
         wire_hello.options & hello_options::WANT_TRUTH != 0,
     );
     link.hello_ack = Some((ack, host_nonce));
+    // The board's stand-in takes the plant's place: with the shared-CPU placement it runs on
+    // the CPU of the bridge and the controller, so each UDP hand-off between it and the
+    // bridge is a wake-up on the same CPU, as the plant's is (issue 12); a real board has
+    // none of this cost on the host.
+    for w in setup
+        .apply_realtime(Role::Plant)
+        .map_err(PlantProcessError::from)?
+    {
+        eprintln!("io-endpoint: warning: {w}");
+    }
     // The host decides the length of the run: it ends with its BYE.
     let result = run_plant_loop(&setup, &mut plant, &mut link, Some(u64::MAX - 1));
     let mut report = EndpointReport {
@@ -248,6 +282,12 @@ pub fn run_endpoint(
                     },
                     link.safe_state_ns.saturating_sub(link.last_host_rx_ns) as f64 / 1e6
                 );
+                if let Some(bye) = link.host_bye {
+                    eprintln!(
+                        "io-endpoint: the host ended the session: {}",
+                        host_bye_text(&bye)
+                    );
+                }
             }
             Err(e.into())
         }
@@ -387,6 +427,8 @@ pub struct UdpLink {
     late_since_meas: bool,
     end_of_run: bool,
     host_gone: bool,
+    /// The host's BYE other than `END_OF_RUN`, if one came.
+    host_bye: Option<Bye>,
     safe_state_sent: bool,
     /// When the safe state was entered.
     safe_state_ns: u64,
@@ -436,6 +478,7 @@ impl UdpLink {
             late_since_meas: false,
             end_of_run: false,
             host_gone: false,
+            host_bye: None,
             safe_state_sent: false,
             safe_state_ns: 0,
             hello_ack: None,
@@ -610,6 +653,7 @@ impl PlantLink for UdpLink {
                         self.end_of_run = true;
                     } else {
                         self.host_gone = true;
+                        self.host_bye = Some(bye);
                         return Ok(None);
                     }
                 }

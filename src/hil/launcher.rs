@@ -225,6 +225,133 @@ pub enum LaunchError {
         #[source]
         source: std::io::Error,
     },
+    /// Another run (or a process started by hand) holds the run id.
+    #[error("run id `{run_id}` is in use: {holder}; choose another --run-id or stop it first")]
+    RunIdInUse {
+        /// The run id.
+        run_id: String,
+        /// What holds it: a launcher's lock, or the live processes on its services.
+        holder: String,
+    },
+    /// Whether the run id is in use could not be found out.
+    #[error("cannot check whether run id `{run_id}` is in use: {reason}")]
+    RunIdCheck {
+        /// The run id.
+        run_id: String,
+        /// The reason.
+        reason: String,
+    },
+}
+
+impl LaunchError {
+    /// Whether the user's input is the cause (a run id in use): the CLI exits 2.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(self, LaunchError::RunIdInUse { .. })
+    }
+}
+
+/// A launcher's exclusive claim of a run id for the duration of the run: an `flock` on
+/// `<tmp>/rsm-hil-<run_id>.lock` (mode 0600, holding the launcher's pid), released by the
+/// kernel however the launcher ends; the file is removed when the claim is dropped.
+#[derive(Debug)]
+pub struct RunIdClaim {
+    /// Holds the lock; closing it releases the lock.
+    _lock: std::fs::File,
+    path: PathBuf,
+}
+
+impl RunIdClaim {
+    /// The lock file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Drop for RunIdClaim {
+    fn drop(&mut self) {
+        // Removed while still locked; a launcher that opened it meanwhile sees an unlinked
+        // file after its lock and opens the path again.
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// The lock file of `run_id`'s claim.
+pub fn run_id_lock_path(run_id: &RunId) -> PathBuf {
+    std::env::temp_dir().join(format!("rsm-hil-{run_id}.lock"))
+}
+
+/// Claims `run_id` for a run: refused ([`LaunchError::RunIdInUse`], naming the holder)
+/// when another launcher holds its lock, or when live processes are attached to any
+/// iceoryx2 service of the run (processes started by hand, a `replay --republish`, a
+/// foreign process). Stale resources of dead processes do not count (iceoryx2 removes them
+/// when the run's first node is created).
+pub fn claim_run_id(run_id: &RunId) -> Result<RunIdClaim, LaunchError> {
+    use std::io::{Read as _, Seek as _, Write as _};
+    use std::os::fd::AsRawFd as _;
+    use std::os::unix::fs::{MetadataExt as _, OpenOptionsExt as _};
+    let path = run_id_lock_path(run_id);
+    let check = |reason: String| LaunchError::RunIdCheck {
+        run_id: run_id.to_string(),
+        reason,
+    };
+    let mut attempts = 0;
+    let mut file = loop {
+        attempts += 1;
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .mode(0o600)
+            .custom_flags(libc::O_NOFOLLOW)
+            .open(&path)
+            .map_err(|e| check(format!("{}: {e}", path.display())))?;
+        // SAFETY: plain system call on a descriptor we own.
+        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+            let e = std::io::Error::last_os_error();
+            if e.raw_os_error() != Some(libc::EWOULDBLOCK) {
+                return Err(check(format!("lock {}: {e}", path.display())));
+            }
+            let mut text = String::new();
+            let _ = file.read_to_string(&mut text);
+            return Err(LaunchError::RunIdInUse {
+                run_id: run_id.to_string(),
+                holder: format!(
+                    "the launcher pid {} (`rsm-hil run`) holds its lock {}",
+                    text.trim(),
+                    path.display()
+                ),
+            });
+        }
+        // The previous holder may have removed the file between our open and our lock.
+        let same = match (file.metadata(), std::fs::symlink_metadata(&path)) {
+            (Ok(a), Ok(b)) => a.ino() == b.ino() && a.dev() == b.dev(),
+            _ => false,
+        };
+        if same {
+            break file;
+        }
+        if attempts >= 3 {
+            return Err(check(format!("{} keeps being replaced", path.display())));
+        }
+    };
+    let pid = std::process::id().to_string();
+    file.set_len(0)
+        .and_then(|()| file.rewind())
+        .and_then(|()| file.write_all(pid.as_bytes()))
+        .map_err(|e| check(format!("{}: {e}", path.display())))?;
+    let claim = RunIdClaim { _lock: file, path };
+    let participants =
+        rsm_ipc::services::run_participants(&rsm_ipc::ServiceNames::new(run_id.clone()))
+            .map_err(|e| check(e.to_string()))?;
+    if !participants.is_empty() {
+        let list: Vec<String> = participants.iter().map(ToString::to_string).collect();
+        return Err(LaunchError::RunIdInUse {
+            run_id: run_id.to_string(),
+            holder: format!("its iceoryx2 services are open by {}", list.join(", ")),
+        });
+    }
+    Ok(claim)
 }
 
 static STOP_REQUESTED: AtomicBool = AtomicBool::new(false);
@@ -425,6 +552,7 @@ pub fn launch_observed(
 ) -> Result<RunOutcome, LaunchError> {
     catch_stop_signals();
     let run_id = options.run_id.clone().unwrap_or_else(RunId::unique);
+    let claim = claim_run_id(&run_id)?;
     let config_path = std::env::temp_dir().join(format!("rsm-hil-{run_id}.toml"));
     let toml = options
         .config
@@ -433,14 +561,33 @@ pub fn launch_observed(
             path: config_path.clone(),
             reason: e.to_string(),
         })?;
-    std::fs::write(&config_path, toml).map_err(|e| LaunchError::Config {
+    write_private(&config_path, &toml).map_err(|e| LaunchError::Config {
         path: config_path.clone(),
         reason: e.to_string(),
     })?;
     let result = launch_with(options, &run_id, &config_path, on_progress);
     // The file is the run's temporary copy; failing to remove it only leaves it behind.
     let _ = std::fs::remove_file(&config_path);
+    drop(claim);
     result
+}
+
+/// Writes `text` to a new file `path` of mode 0600; a file left there by a launcher that
+/// died (the caller holds the run id's claim) is removed first, a symbolic link is
+/// removed, never followed.
+fn write_private(path: &Path, text: &str) -> std::io::Result<()> {
+    use std::io::Write as _;
+    use std::os::unix::fs::OpenOptionsExt as _;
+    match std::fs::remove_file(path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+        _ => {}
+    }
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)?
+        .write_all(text.as_bytes())
 }
 
 /// The processes of a run, in start order: a local `io-endpoint` (bridge runs without an
@@ -772,7 +919,13 @@ impl ProcessSet {
             if !clock_running {
                 // The clock finished the run.
                 self.stop_kinds(&[Peer, Sink, Viewer], None)?;
-                return Ok((None, false, None));
+                // A sink that ends unsuccessfully (its recording failed) fails the run.
+                let sink_failure = self
+                    .procs
+                    .iter()
+                    .filter(|p| p.kind == Sink)
+                    .find_map(|p| p.failure(false));
+                return Ok((sink_failure, false, None));
             }
             std::thread::sleep(Duration::from_millis(1));
         }

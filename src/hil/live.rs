@@ -35,18 +35,17 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use foxglove::{Context, FoxgloveError, PartialMetadata, RawChannel, Schema, WebSocketServer};
-use rsm_ipc::{
-    Actuation, ControllerState, CycleTiming, IpcNode, Measurement, PlantTruth, ServiceNames,
-    Setpoint, Stream, Subscriber, SubscriberRole, monotonic_now_ns,
-};
+use rsm_ipc::{IpcNode, ServiceNames, Stream, SubscriberRole};
+use rsm_recordings::Recording;
 use rsm_recordings::schema::{
     MESSAGE_ENCODING, SCHEMA_ENCODING, TYPE_NAME_KEY, encode_message, stream_schema, topic,
 };
-use rsm_recordings::{RecordedSample, Recording};
 use serde::{Deserialize, Serialize};
 
-use crate::hil::recorder::Sequenced;
 use crate::hil::setup::{IpcError, ProcessSetup, SetupError};
+use crate::hil::streams::{
+    RunSample, SampleSink, Sequenced, StreamVisitor, Subscriptions, for_each_stream,
+};
 
 /// Default address of the live view.
 pub const DEFAULT_LIVE_ADDRESS: &str = "127.0.0.1:8765";
@@ -60,10 +59,6 @@ pub const LIVE_NAME: &str = "live";
 /// Prefix of the live process's report on stderr (the launcher owns its stdout).
 pub const LIVE_REPORT_PREFIX: &str = "live: report ";
 
-/// Pause of the live process when every buffer is empty.
-const IDLE_PAUSE: Duration = Duration::from_micros(500);
-/// Idle time after which it checks whether every publisher is gone.
-const IDLE_CHECK: Duration = Duration::from_millis(100);
 /// How long stopping waits for the server's connections to close.
 const SHUTDOWN_WAIT: Duration = Duration::from_secs(1);
 /// How long a replay keeps the server up after its last message, so the queues drain.
@@ -179,9 +174,9 @@ impl LiveServer {
 
     /// Sends `sample` with `log_time_ns` to the clients subscribed to its channel (nothing
     /// is encoded without one, or for a sample the decimation skips).
-    pub fn send<T: RecordedSample + Sequenced>(&mut self, sample: &T, log_time_ns: u64) {
+    pub fn send<T: RunSample>(&mut self, sample: &T, log_time_ns: u64) {
         self.report.samples += 1;
-        if !sample.seq().is_multiple_of(self.decimate) {
+        if !Sequenced::seq(sample).is_multiple_of(self.decimate) {
             return;
         }
         let Some((_, channel)) = self.channels.iter().find(|(s, _)| *s == T::STREAM) else {
@@ -223,6 +218,13 @@ impl LiveServer {
     }
 }
 
+/// The live view takes the samples of a run as [`LiveServer::send`] does.
+impl SampleSink for LiveServer {
+    fn on<T: RunSample>(&mut self, sample: &T, log_time_ns: u64) {
+        self.send(sample, log_time_ns);
+    }
+}
+
 /// The CPUs of the live process: `run.realtime.recorder_cpus` if set; otherwise, when the
 /// controller (or the plant) is pinned, the allowed CPUs without the controller's and the
 /// plant's (without the controller's only, if that leaves none); otherwise the placement's
@@ -255,49 +257,6 @@ pub fn live_cpus(rt: &rsm_config::RealtimeConfig) -> Vec<usize> {
     }
 }
 
-/// The live process's subscriptions.
-struct Inputs {
-    measurements: Subscriber<Measurement>,
-    setpoints: Subscriber<Setpoint>,
-    actuations: Subscriber<Actuation>,
-    states: Subscriber<ControllerState>,
-    truths: Subscriber<PlantTruth>,
-    timings: Subscriber<CycleTiming>,
-}
-
-impl Inputs {
-    fn publishers(&self) -> usize {
-        self.measurements.publisher_count()
-            + self.setpoints.publisher_count()
-            + self.actuations.publisher_count()
-            + self.states.publisher_count()
-            + self.truths.publisher_count()
-            + self.timings.publisher_count()
-    }
-
-    /// Takes every waiting sample of every stream into `live`; returns how many.
-    fn drain_into(&self, live: &mut LiveServer) -> Result<usize, IpcError> {
-        Ok(drain(&self.setpoints, live)?
-            + drain(&self.measurements, live)?
-            + drain(&self.actuations, live)?
-            + drain(&self.states, live)?
-            + drain(&self.truths, live)?
-            + drain(&self.timings, live)?)
-    }
-}
-
-fn drain<T: RecordedSample + Sequenced>(
-    subscriber: &Subscriber<T>,
-    live: &mut LiveServer,
-) -> Result<usize, IpcError> {
-    let mut n = 0;
-    while let Some(sample) = subscriber.receive().map_err(IpcError::from)? {
-        live.send(&sample, monotonic_now_ns());
-        n += 1;
-    }
-    Ok(n)
-}
-
 /// Runs the live process of `setup`: subscribes, pins itself ([`live_cpus`]), starts the
 /// server on `address`, calls `on_ready` with the address it listens on, and serves until
 /// SIGINT/SIGTERM or until every publisher is gone.
@@ -309,15 +268,8 @@ pub fn run_live(
 ) -> Result<LiveReport, LiveError> {
     let node =
         IpcNode::new(LIVE_NAME, ServiceNames::new(setup.run_id.clone())).map_err(IpcError::from)?;
-    let role = SubscriberRole::Recorder;
-    let inputs = Inputs {
-        measurements: node.subscriber(role).map_err(IpcError::from)?,
-        setpoints: node.subscriber(role).map_err(IpcError::from)?,
-        actuations: node.subscriber(role).map_err(IpcError::from)?,
-        states: node.subscriber(role).map_err(IpcError::from)?,
-        truths: node.subscriber(role).map_err(IpcError::from)?,
-        timings: node.subscriber(role).map_err(IpcError::from)?,
-    };
+    let inputs = Subscriptions::new(&node, SubscriberRole::Recorder, &Stream::ALL)
+        .map_err(IpcError::from)?;
     // Normal scheduling, no locked memory; the affinity before the server's threads exist,
     // so they inherit it.
     let options = rsm_ipc::realtime::RealtimeOptions {
@@ -334,31 +286,9 @@ pub fn run_live(
     let mut live = LiveServer::start(address, decimate)?;
     on_ready(live.address());
 
-    let mut seen_any = false;
-    let mut idle_since = Instant::now();
-    loop {
-        let n = inputs.drain_into(&mut live)?;
-        if n > 0 {
-            seen_any = true;
-            idle_since = Instant::now();
-        }
-        if node.termination_requested() {
-            break;
-        }
-        if n == 0 {
-            if seen_any && idle_since.elapsed() > IDLE_CHECK {
-                if inputs.publishers() > 0 {
-                    node.cleanup_dead_nodes();
-                }
-                if inputs.publishers() == 0 {
-                    break;
-                }
-                idle_since = Instant::now();
-            }
-            std::thread::sleep(IDLE_PAUSE);
-        }
-    }
-    while inputs.drain_into(&mut live)? > 0 {}
+    inputs
+        .drain_until_done(&node, &mut live, |_| {})
+        .map_err(IpcError::from)?;
     Ok(live.stop())
 }
 
@@ -369,7 +299,7 @@ struct Pending<'a> {
 }
 
 /// The messages of `T`'s stream, in file order, each as a sending step.
-fn stream_steps<'a, T: RecordedSample + Sequenced + 'a>(
+fn stream_steps<'a, T: RunSample>(
     recording: &'a Recording,
 ) -> Box<dyn Iterator<Item = Pending<'a>> + 'a> {
     Box::new(recording.recorded::<T>().map(|r| Pending {
@@ -378,19 +308,32 @@ fn stream_steps<'a, T: RecordedSample + Sequenced + 'a>(
     }))
 }
 
+/// The sending steps of every stream of a recording, one iterator per stream.
+struct StreamSteps<'a> {
+    recording: &'a Recording,
+    streams: Vec<Steps<'a>>,
+}
+
+impl StreamVisitor for StreamSteps<'_> {
+    type Error = std::convert::Infallible;
+    fn visit<T: RunSample>(&mut self) -> Result<(), Self::Error> {
+        self.streams
+            .push(stream_steps::<T>(self.recording).peekable());
+        Ok(())
+    }
+}
+
 /// The sending steps of one stream, with a look at the next.
 type Steps<'a> = std::iter::Peekable<Box<dyn Iterator<Item = Pending<'a>> + 'a>>;
 
 /// Messages of a recording, all streams merged in log-time order.
 fn merged_messages(recording: &Recording) -> impl Iterator<Item = Pending<'_>> {
-    let mut streams: Vec<Steps<'_>> = vec![
-        stream_steps::<Setpoint>(recording).peekable(),
-        stream_steps::<Measurement>(recording).peekable(),
-        stream_steps::<Actuation>(recording).peekable(),
-        stream_steps::<ControllerState>(recording).peekable(),
-        stream_steps::<PlantTruth>(recording).peekable(),
-        stream_steps::<CycleTiming>(recording).peekable(),
-    ];
+    let mut steps = StreamSteps {
+        recording,
+        streams: Vec::with_capacity(Stream::ALL.len()),
+    };
+    let Ok(()) = for_each_stream(&mut steps);
+    let mut streams = steps.streams;
     std::iter::from_fn(move || {
         let next = streams
             .iter_mut()

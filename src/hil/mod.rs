@@ -40,6 +40,7 @@ pub mod monitor;
 pub mod plant;
 pub mod recorder;
 pub mod setup;
+pub mod streams;
 
 /// The line a process prints on stdout when its ports exist.
 pub const READY_LINE: &str = "ready";

@@ -23,6 +23,13 @@
 //! - **lockstep**: measurements carry the simulated time, nothing is over budget, and the
 //!   plant calls the emulator exactly as [`crate::simulation::Simulation::step`] does, so
 //!   the actuation and truth streams are bit-identical to `simulate`.
+//!
+//! Exactly one controller drives the machine: [`IpcLink::connect`] refuses to start while
+//! more than one process publishes actuations on the run (or, with `--controller-pid`, while
+//! the one publisher is another process), and the loop reads the actuation publishers'
+//! count every cycle (a counter in iceoryx2's shared memory: 6-16 ns, no system call, no
+//! allocation); a second publisher puts the plant in the safe state at the cycle it closes
+//! next, whatever actuation arrived ([`SafeStateReason::ForeignActuationPublisher`]).
 
 use core::time::Duration;
 
@@ -32,7 +39,7 @@ use rsm_ipc::progress::{LOCKSTEP_RECORDER_LAG_CYCLES, RecorderProgress};
 use rsm_ipc::wait::WaitError;
 use rsm_ipc::{
     Actuation, CycleTiming, IpcNode, Measurement, PeriodicClock, PlantTruth, Publisher,
-    ServiceNames, Setpoint, Waiter, Wake, monotonic_now_ns,
+    ServiceNames, Setpoint, Waiter, Wake, cycle_flags, monotonic_now_ns,
 };
 use rsm_plant::{Plant, PlantError};
 use serde::{Deserialize, Serialize};
@@ -134,25 +141,83 @@ pub enum PlantProcessError {
         /// Measurement subscribers expected.
         expected: usize,
     },
+    /// Another process publishes actuations on the run: the plant does not start.
+    #[error(
+        "refusing to start: {publishers} Actuation publishers on run `{run_id}` (pids {}){}; \
+         exactly one controller may drive the machine: stop the other process or use another \
+         run id", pid_list(pids), controller_pid.map_or_else(String::new, |p| format!(", the controller is pid {p}"))
+    )]
+    ForeignActuationPublisher {
+        /// The run id.
+        run_id: String,
+        /// Actuation publishers on the run.
+        publishers: usize,
+        /// Their process ids.
+        pids: Vec<i32>,
+        /// The controller's pid (`--controller-pid`), if known.
+        controller_pid: Option<i32>,
+    },
     /// The plant went to the safe state and stopped the run.
     #[error(
-        "safe state (zero voltage vector, load machine torque off) after cycle {seq}: {}; \
+        "safe state (zero voltage vector, load machine torque off) after cycle {seq}: {cause}; \
          load torque {torque_load_nm:.2} N*m after {periods} periods in the safe state; \
-         the run is stopped", match cause {
-            SafeStateCause::ConsecutiveMisses(n) => format!("{n} consecutive deadline misses"),
-            SafeStateCause::ControllerGone => "the controller is gone (exited or not answering)".to_owned(),
-        }
+         the run is stopped"
     )]
     SafeState {
-        /// The cycle whose missing actuation triggered it.
+        /// The cycle whose missing actuation (or whose foreign publisher) triggered it.
         seq: u64,
         /// Why.
-        cause: SafeStateCause,
+        cause: SafeStateReason,
         /// Periods simulated in the safe state before the stop.
         periods: u64,
         /// The load machine's torque at the stop in N*m.
         torque_load_nm: f64,
     },
+}
+
+/// Why the plant entered the safe state.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum SafeStateReason {
+    /// The deadline monitor's decision (misses, or the controller gone).
+    Monitor(SafeStateCause),
+    /// A second `Actuation` publisher appeared on the run (exactly one controller may drive
+    /// the machine): how many there were, and their pids.
+    ForeignActuationPublisher {
+        /// Actuation publishers on the run when it was seen.
+        publishers: usize,
+        /// Their process ids (as far as they could still be read).
+        pids: Vec<i32>,
+    },
+}
+
+impl core::fmt::Display for SafeStateReason {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            SafeStateReason::Monitor(SafeStateCause::ConsecutiveMisses(n)) => {
+                write!(f, "{n} consecutive deadline misses")
+            }
+            SafeStateReason::Monitor(SafeStateCause::ControllerGone) => {
+                f.write_str("the controller is gone (exited or not answering)")
+            }
+            SafeStateReason::ForeignActuationPublisher { publishers, pids } => write!(
+                f,
+                "a second Actuation publisher appeared on the run ({publishers} publishers, \
+                 pids {}; exactly one controller may drive the machine)",
+                pid_list(pids)
+            ),
+        }
+    }
+}
+
+/// `12, 34` (or `unknown`).
+fn pid_list(pids: &[i32]) -> String {
+    if pids.is_empty() {
+        return "unknown".to_owned();
+    }
+    pids.iter()
+        .map(i32::to_string)
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The plant side's link to the rest of the set: where its samples go and where the
@@ -197,6 +262,18 @@ pub trait PlantLink {
     }
     /// Called once when the plant enters the safe state (the link may tell its peer).
     fn on_safe_state(&mut self, _cause: SafeStateCause) {}
+    /// Checked once per cycle, on the real-time path (no allocation, no system call): the
+    /// number of actuation publishers on the run when there is more than one (a process
+    /// besides the controller publishes actuations). A link without a shared actuation
+    /// stream has none.
+    fn foreign_actuation_publishers(&self) -> Option<usize> {
+        None
+    }
+    /// The pids of the actuation publishers, for the error once a foreign one was seen
+    /// (allocates; off the real-time path).
+    fn actuation_publisher_pids(&self) -> Vec<i32> {
+        Vec::new()
+    }
 }
 
 /// The `plant` process's link: iceoryx2 publishers, the actuation waiter and the
@@ -210,6 +287,7 @@ pub struct IpcLink {
     wake: Wake,
     actuations: Waiter<Actuation>,
     watch: Option<ProcessWatch>,
+    controller_pid: Option<i32>,
     expect_subscribers: usize,
     with_truth: bool,
     /// Lockstep with a recorder: its progress (lossless lockstep).
@@ -245,6 +323,7 @@ impl IpcLink {
                 .map_err(IpcError::from)?,
             actuations: Waiter::<Actuation>::new(&node, strategy).map_err(IpcError::from)?,
             watch: options.controller_pid.map(ProcessWatch::new).transpose()?,
+            controller_pid: options.controller_pid,
             expect_subscribers: options.expect_subscribers,
             with_truth,
             recorder: (setup.config.run.mode == RunMode::Lockstep
@@ -268,12 +347,29 @@ impl IpcLink {
 impl PlantLink for IpcLink {
     /// Waits until the controller publishes actuations, `expect_subscribers` processes
     /// subscribe to the measurements and, with a recorder (`expect_subscribers >= 2`), the
-    /// telemetry streams have a subscriber.
+    /// telemetry streams have a subscriber. Refuses (never starts the loop) while more than
+    /// one process publishes actuations on the run, or, with `--controller-pid`, while the
+    /// one publisher is another process.
     fn connect(&mut self) -> Result<(), PlantProcessError> {
         let expected = self.expect_subscribers;
         let start = std::time::Instant::now();
         loop {
             let publishers = self.actuations.subscriber().publisher_count();
+            if publishers >= 1 {
+                let pids = self.actuations.subscriber().publisher_pids();
+                let foreign = publishers > 1
+                    || self
+                        .controller_pid
+                        .is_some_and(|c| pids.iter().any(|&p| p != c));
+                if foreign {
+                    return Err(PlantProcessError::ForeignActuationPublisher {
+                        run_id: self.node.names().run_id().to_string(),
+                        publishers,
+                        pids,
+                        controller_pid: self.controller_pid,
+                    });
+                }
+            }
             let subscribers = self.measurements.subscriber_count();
             let telemetry = expected < 2
                 || ((!self.with_truth || self.truths.subscriber_count() >= 1)
@@ -368,6 +464,15 @@ impl PlantLink for IpcLink {
     fn peer_gone(&self) -> bool {
         self.watch.as_ref().is_some_and(ProcessWatch::has_exited)
     }
+
+    fn foreign_actuation_publishers(&self) -> Option<usize> {
+        let publishers = self.actuations.subscriber().publisher_count();
+        (publishers > 1).then_some(publishers)
+    }
+
+    fn actuation_publisher_pids(&self) -> Vec<i32> {
+        self.actuations.subscriber().publisher_pids()
+    }
 }
 
 /// Runs the plant process of `setup` over iceoryx2; `on_ready` is called once the ports
@@ -447,17 +552,34 @@ pub fn run_plant_loop(
                     }
                 },
             }
-            let (timing, apply) = monitor.close_cycle(seq, t_sample_ns, received.take(), gone);
+            let (mut timing, mut apply) =
+                monitor.close_cycle(seq, t_sample_ns, received.take(), gone);
+            // Exactly one controller drives the machine: a second actuation publisher is
+            // a safe-state cause of its own (whatever actuation arrived is not applied).
+            let foreign = link.foreign_actuation_publishers();
+            if foreign.is_some() {
+                timing.flags |= cycle_flags::SAFE_STATE;
+                apply = Apply::SafeState;
+            }
             link.publish_timing(&timing)?;
             match apply {
                 Apply::Fresh(a) => applied = a,
                 Apply::Hold => {}
                 Apply::Zero => applied = zero_actuation(),
                 Apply::SafeState => {
-                    let cause = monitor
-                        .safe_state()
-                        .unwrap_or(SafeStateCause::ControllerGone);
-                    link.on_safe_state(cause);
+                    let cause = match foreign {
+                        Some(publishers) => SafeStateReason::ForeignActuationPublisher {
+                            publishers,
+                            pids: link.actuation_publisher_pids(),
+                        },
+                        None => {
+                            let cause = monitor
+                                .safe_state()
+                                .unwrap_or(SafeStateCause::ControllerGone);
+                            link.on_safe_state(cause);
+                            SafeStateReason::Monitor(cause)
+                        }
+                    };
                     let (periods, after) =
                         enter_safe_state(plant, link, truth, &setup.scenario, clock.as_mut())?;
                     return Err(PlantProcessError::SafeState {

@@ -5,7 +5,21 @@
 //! sample of a full buffer, which shows as a gap in `seq`), and it is the only process
 //! that writes MCAP. It stops on SIGINT/SIGTERM, or when every publisher is gone, and then
 //! drains its buffers and finishes a complete file.
+//!
+//! # A recording that fails
+//!
+//! A file that cannot be created (a read-only target, a missing permission) fails the
+//! recorder before it is ready, so the run never starts. A write that fails during the run
+//! (a full disk, a file-size limit: `SIGXFSZ` is ignored, so the write fails with `EFBIG`)
+//! ends the recording, not the run: the recorder writes nothing more to the file (it holds
+//! every chunk completed before the failure and reads as truncated), goes on draining every
+//! stream (the real-time processes never wait for it; in lockstep the plant's wait for it
+//! goes on as before) and counting the run, and at the end reports its complete summary
+//! with [`RecorderSummary::recording_error`], e.g. `recording /x/run.mcap: write failed
+//! after 2093056 bytes: No space left on device (os error 28)`. The `recorder` binary then
+//! exits with [`RECORDING_FAILED_EXIT_CODE`], which fails the run.
 
+use std::any::Any;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
@@ -13,28 +27,31 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use rsm_ipc::{
-    Actuation, ControllerState, CycleTiming, IpcNode, LatencyHistogram, LatencySummary,
-    Measurement, PlantTruth, ServiceNames, Setpoint, Stream, Subscriber, SubscriberRole,
-    cycle_flags, monotonic_now_ns,
+    ControllerState, CycleTiming, IpcNode, LatencyHistogram, LatencySummary, PlantTruth,
+    ServiceNames, Stream, SubscriberRole, cycle_flags,
 };
-use rsm_recordings::writer::{CreateError, FinishError, WriteError};
-use rsm_recordings::{RecordedSample, RecordingInfo, RecordingWriter, WriterOptions};
+use rsm_recordings::writer::CreateError;
+use rsm_recordings::{
+    RecordedSample, RecordingInfo, RecordingWriter, WriterOptions, WrittenCounts,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::hil::setup::{IpcError, ProcessSetup, Role, SetupError, report_warnings};
+pub use crate::hil::streams::Sequenced;
+use crate::hil::streams::{RunSample, SampleSink, Subscriptions};
 
-/// Pause of the recorder when every buffer is empty.
-const IDLE_PAUSE: Duration = Duration::from_micros(500);
 /// Interval of flushing the recording to the OS (bounds what a `kill -9` of the recorder
 /// loses).
 const FLUSH_INTERVAL: Duration = Duration::from_millis(500);
-/// Idle time after which the recorder checks whether every publisher is gone.
-const IDLE_CHECK: Duration = Duration::from_millis(100);
+/// Exit code of the `recorder` binary when the run went through but its recording failed
+/// ([`RecorderSummary::recording_error`]; the summary is printed all the same).
+pub const RECORDING_FAILED_EXIT_CODE: u8 = 4;
 /// Bins of the turnaround histogram and their width.
 const HISTOGRAM_BINS: usize = 21;
 const HISTOGRAM_BIN_NS: u64 = 25_000;
 
-type FileWriter = RecordingWriter<BufWriter<File>>;
+/// The MCAP writer of a file.
+pub type FileWriter = RecordingWriter<BufWriter<File>>;
 
 /// Percentiles of a duration in us.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -111,6 +128,10 @@ pub struct RecorderSummary {
     /// Wire bridge -> board (estimated; zero without a bridge).
     #[serde(default)]
     pub wire_out_us: PercentilesUs,
+    /// Why the recording failed during the run, if it did: the file holds what was written
+    /// before; the rest of this summary is complete.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording_error: Option<String>,
 }
 
 /// Prefix of the recorder's progress lines on stdout (`progress {json}`, a [`RunProgress`]),
@@ -150,12 +171,107 @@ pub enum RecorderError {
         #[source]
         source: std::io::Error,
     },
-    /// Writing the recording failed.
-    #[error(transparent)]
-    Write(#[from] WriteError),
-    /// Finishing the recording failed.
-    #[error(transparent)]
-    Finish(#[from] FinishError),
+}
+
+/// A recording that failed during the run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("recording {}: {stage} failed after {bytes} bytes: {reason}", path.display())]
+pub struct RecordingFailure {
+    /// The file.
+    pub path: PathBuf,
+    /// What failed: `write` (a sample or a flush) or `finish` (the last chunk, the summary).
+    pub stage: &'static str,
+    /// The file's size when it failed (what it holds).
+    pub bytes: u64,
+    /// The reason (the OS's message).
+    pub reason: String,
+}
+
+/// The MCAP file of a run as a [`SampleSink`]: the writer until a write fails, then the
+/// failure. A failure never stops the caller; nothing more is written to the file.
+pub struct RecordingFile {
+    path: PathBuf,
+    state: FileState,
+}
+
+enum FileState {
+    Writing(Box<FileWriter>),
+    Failed(RecordingFailure),
+}
+
+impl SampleSink for RecordingFile {
+    fn on<T: RunSample>(&mut self, sample: &T, log_time_ns: u64) {
+        if let FileState::Writing(w) = &mut self.state
+            && let Err(e) = w.write(sample, log_time_ns)
+        {
+            self.fail("write", e.reason());
+        }
+    }
+}
+
+impl RecordingFile {
+    /// The recording `writer` of the file `path`.
+    pub fn new(path: PathBuf, writer: FileWriter) -> Self {
+        Self {
+            path,
+            state: FileState::Writing(Box::new(writer)),
+        }
+    }
+
+    /// The failure, once a write has failed.
+    pub fn failure(&self) -> Option<&RecordingFailure> {
+        match &self.state {
+            FileState::Writing(_) => None,
+            FileState::Failed(f) => Some(f),
+        }
+    }
+
+    /// Hands everything written so far to the OS (a failure ends the recording, as one of
+    /// a write).
+    pub fn flush(&mut self) {
+        if let FileState::Writing(w) = &mut self.state
+            && let Err(e) = w.flush()
+        {
+            self.fail("write", e.reason());
+        }
+    }
+
+    /// Finishes the file: the messages written per stream, or the first failure.
+    pub fn finish(self) -> Result<WrittenCounts, RecordingFailure> {
+        match self.state {
+            FileState::Writing(w) => (*w).finish().map_err(|e| RecordingFailure {
+                bytes: file_size(&self.path),
+                path: self.path,
+                stage: "finish",
+                reason: e.reason(),
+            }),
+            FileState::Failed(f) => Err(f),
+        }
+    }
+
+    /// Gives the writer up (its unwritten bytes too: the file keeps what it holds) and keeps
+    /// the failure. Called while writing only.
+    fn fail(&mut self, stage: &'static str, reason: String) {
+        let failed = FileState::Failed(RecordingFailure {
+            path: self.path.clone(),
+            stage,
+            bytes: 0,
+            reason,
+        });
+        if let FileState::Writing(w) = std::mem::replace(&mut self.state, failed) {
+            let (file, _unwritten) = (*w).abandon().into_parts();
+            drop(file);
+        }
+        // The size once nothing more can reach the file.
+        if let FileState::Failed(f) = &mut self.state {
+            f.bytes = file_size(&self.path);
+        }
+    }
+}
+
+/// The size of the file `path` (0 if it cannot be read).
+fn file_size(path: &Path) -> u64 {
+    std::fs::metadata(path).map_or(0, |m| m.len())
 }
 
 /// The run's statistics, accumulated sample by sample: what the recorder reports at the
@@ -183,6 +299,22 @@ pub struct RunStats {
 impl Default for RunStats {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+/// Every sample counts (with its gap in `seq`); the timings, controller states and plant
+/// truths feed their figures.
+impl SampleSink for RunStats {
+    fn on<T: RunSample>(&mut self, sample: &T, _log_time_ns: u64) {
+        self.count::<T>(Sequenced::seq(sample));
+        let sample: &dyn Any = sample;
+        if let Some(t) = sample.downcast_ref::<CycleTiming>() {
+            self.timing(t);
+        } else if let Some(s) = sample.downcast_ref::<ControllerState>() {
+            self.current_reference(s.seq, s.i_ref_dq_a);
+        } else if let Some(t) = sample.downcast_ref::<PlantTruth>() {
+            self.current(t.seq, t.i_dq_a);
+        }
     }
 }
 
@@ -359,28 +491,6 @@ impl RunStats {
     }
 }
 
-/// The recorder's subscriptions.
-struct Inputs {
-    measurements: Subscriber<Measurement>,
-    setpoints: Subscriber<Setpoint>,
-    actuations: Subscriber<Actuation>,
-    states: Subscriber<ControllerState>,
-    truths: Subscriber<PlantTruth>,
-    timings: Subscriber<CycleTiming>,
-}
-
-impl Inputs {
-    fn publishers(&self) -> usize {
-        self.measurements.publisher_count()
-            + self.setpoints.publisher_count()
-            + self.actuations.publisher_count()
-            + self.states.publisher_count()
-            + self.truths.publisher_count()
-            + self.timings.publisher_count()
-    }
-}
-
-/// Runs the recorder of `setup`, writing to `output` (no file if `None`); `on_ready` is
 /// Removes the entries of `waiting` older than `seq`.
 fn drop_older(waiting: &mut BTreeMap<u64, [f64; 2]>, seq: u64) {
     while let Some((&oldest, _)) = waiting.first_key_value()
@@ -390,6 +500,7 @@ fn drop_older(waiting: &mut BTreeMap<u64, [f64; 2]>, seq: u64) {
     }
 }
 
+/// Runs the recorder of `setup`, writing to `output` (no file if `None`); `on_ready` is
 /// called once every subscription exists.
 pub fn run_recorder(
     setup: &ProcessSetup,
@@ -413,17 +524,20 @@ pub fn run_recorder_with_progress(
         ServiceNames::new(setup.run_id.clone()),
     )
     .map_err(IpcError::from)?;
-    let role = SubscriberRole::Recorder;
-    let inputs = Inputs {
-        measurements: node.subscriber(role).map_err(IpcError::from)?,
-        setpoints: node.subscriber(role).map_err(IpcError::from)?,
-        actuations: node.subscriber(role).map_err(IpcError::from)?,
-        states: node.subscriber(role).map_err(IpcError::from)?,
-        truths: node.subscriber(role).map_err(IpcError::from)?,
-        timings: node.subscriber(role).map_err(IpcError::from)?,
-    };
-    let mut writer = match output {
-        Some(path) => Some(create_writer(setup, path)?),
+    let inputs = Subscriptions::new(&node, SubscriberRole::Recorder, &Stream::ALL)
+        .map_err(IpcError::from)?;
+    let recording = match output {
+        Some(path) => {
+            // A file-size limit (RLIMIT_FSIZE) kills a process that exceeds it with SIGXFSZ
+            // unless ignored; ignored, the write fails with EFBIG and the recording ends as
+            // on a full disk.
+            // SAFETY: sets the disposition of one signal to SIG_IGN; no handler runs.
+            unsafe { libc::signal(libc::SIGXFSZ, libc::SIG_IGN) };
+            Some(RecordingFile::new(
+                path.to_path_buf(),
+                create_writer(setup, path)?,
+            ))
+        }
         None => None,
     };
     // Lockstep: the plant waits for the recorder by this progress (lossless lockstep).
@@ -435,56 +549,36 @@ pub fn run_recorder_with_progress(
     report_warnings(Role::Recorder, &warnings);
     on_ready();
 
-    let mut stats = RunStats::new();
-    let mut seen_any = false;
+    // The file first, then the statistics, for every sample.
+    let mut sinks = (recording, RunStats::new());
     let mut last_flush = Instant::now();
     let mut last_progress = Instant::now();
-    let mut idle_since = Instant::now();
-    loop {
-        let n = drain_all(&inputs, &mut writer, &mut stats)?;
-        if let Some(progress) = &lockstep_progress {
-            // Every stream is drained up to the cycles closed so far (the timings are
-            // drained last in a pass).
-            progress.publish(stats.progress().cycles);
-        }
-        if let Some(interval) = progress_interval
-            && last_progress.elapsed() >= interval
-        {
-            on_progress(&stats.progress());
-            last_progress = Instant::now();
-        }
-        if n > 0 {
-            seen_any = true;
-            idle_since = Instant::now();
-        }
-        if last_flush.elapsed() > FLUSH_INTERVAL {
-            if let Some(w) = writer.as_mut() {
-                w.flush()?;
+    inputs
+        .drain_until_done(&node, &mut sinks, |(recording, stats)| {
+            if let Some(progress) = &lockstep_progress {
+                // Every stream is drained up to the cycles closed so far (the timings are
+                // drained last in a pass).
+                progress.publish(stats.progress().cycles);
             }
-            last_flush = Instant::now();
-        }
-        if node.termination_requested() {
-            break;
-        }
-        if n == 0 {
-            if seen_any && idle_since.elapsed() > IDLE_CHECK {
-                if inputs.publishers() > 0 {
-                    node.cleanup_dead_nodes();
-                }
-                if inputs.publishers() == 0 {
-                    break;
-                }
-                idle_since = Instant::now();
+            if let Some(interval) = progress_interval
+                && last_progress.elapsed() >= interval
+            {
+                on_progress(&stats.progress());
+                last_progress = Instant::now();
             }
-            std::thread::sleep(IDLE_PAUSE);
-        }
-    }
-    // Everything published before the stop is in the buffers: drain them.
-    while drain_all(&inputs, &mut writer, &mut stats)? > 0 {}
-    if let Some(w) = writer {
-        w.finish()?;
-    }
-    Ok(stats.finish())
+            if last_flush.elapsed() > FLUSH_INTERVAL {
+                if let Some(r) = recording.as_mut() {
+                    r.flush();
+                }
+                last_flush = Instant::now();
+            }
+        })
+        .map_err(IpcError::from)?;
+    let (recording, stats) = sinks;
+    let failure = recording.and_then(|r| r.finish().err());
+    let mut summary = stats.finish();
+    summary.recording_error = failure.map(|f| f.to_string());
+    Ok(summary)
 }
 
 fn create_writer(setup: &ProcessSetup, path: &Path) -> Result<FileWriter, RecorderError> {
@@ -508,71 +602,6 @@ fn create_writer(setup: &ProcessSetup, path: &Path) -> Result<FileWriter, Record
         &WriterOptions::default(),
     )?)
 }
-
-/// Takes every waiting sample of every stream; returns how many.
-fn drain_all(
-    inputs: &Inputs,
-    writer: &mut Option<FileWriter>,
-    stats: &mut RunStats,
-) -> Result<usize, RecorderError> {
-    let mut n = 0;
-    n += drain(&inputs.setpoints, writer, stats, |_, _| {})?;
-    n += drain(&inputs.measurements, writer, stats, |_, _| {})?;
-    n += drain(&inputs.actuations, writer, stats, |_, _| {})?;
-    n += drain(&inputs.states, writer, stats, |st, s: &ControllerState| {
-        st.current_reference(s.seq, s.i_ref_dq_a);
-    })?;
-    n += drain(&inputs.truths, writer, stats, |st, t: &PlantTruth| {
-        st.current(t.seq, t.i_dq_a);
-    })?;
-    n += drain(&inputs.timings, writer, stats, |st, t: &CycleTiming| {
-        st.timing(t)
-    })?;
-    Ok(n)
-}
-
-fn drain<T: RecordedSample + Sequenced>(
-    subscriber: &Subscriber<T>,
-    writer: &mut Option<FileWriter>,
-    stats: &mut RunStats,
-    mut on_sample: impl FnMut(&mut RunStats, &T),
-) -> Result<usize, RecorderError> {
-    let mut n = 0;
-    while let Some(sample) = subscriber.receive().map_err(IpcError::from)? {
-        let log_time_ns = monotonic_now_ns();
-        if let Some(w) = writer.as_mut() {
-            w.write(&sample, log_time_ns)?;
-        }
-        stats.count::<T>(sample.seq());
-        on_sample(stats, &sample);
-        n += 1;
-    }
-    Ok(n)
-}
-
-/// The sequence number of a sample (shared with the live view, which decimates by it).
-pub trait Sequenced {
-    /// The sample's `seq`.
-    fn seq(&self) -> u64;
-}
-
-macro_rules! sequenced {
-    ($($ty:ty),*) => {
-        $(impl Sequenced for $ty {
-            fn seq(&self) -> u64 {
-                self.seq
-            }
-        })*
-    };
-}
-sequenced!(
-    Measurement,
-    Setpoint,
-    Actuation,
-    ControllerState,
-    PlantTruth,
-    CycleTiming
-);
 
 #[cfg(test)]
 mod tests {

@@ -68,12 +68,7 @@ impl ProcessSetup {
     pub fn load(args: &ProcessArgs) -> Result<Self, SetupError> {
         let run_id = RunId::new(&args.run_id)?;
         let config = Config::load(&args.config)?;
-        let machine =
-            MachineData::load(&config.machine.data_file).map_err(|source| SetupError::Machine {
-                config: args.config.clone(),
-                source,
-            })?;
-        let scenario = config.load_scenario()?;
+        let (machine, scenario) = crate::loader::machine_and_scenario(&config)?;
         Ok(Self {
             config,
             machine,

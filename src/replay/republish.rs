@@ -41,13 +41,15 @@ use rsm_ipc::services::{
 };
 use rsm_ipc::wait::WakeCreateError;
 use rsm_ipc::{
-    Actuation, ControllerState, IpcNode, Measurement, Publisher, RunId, ServiceNames, Setpoint,
-    Stream, Subscriber, SubscriberRole, Wake, monotonic_now_ns,
+    Actuation, IpcNode, Measurement, Publisher, RunId, ServiceNames, Setpoint, Stream, Subscriber,
+    SubscriberRole, Wake, monotonic_now_ns,
 };
-use rsm_recordings::writer::{CreateError, FinishError, WriteError};
+use rsm_recordings::writer::CreateError;
 use rsm_recordings::{RecordingInfo, RecordingWriter, WriterOptions, WrittenCounts};
 
 use super::input::{LoadedRecording, RecordingInputError};
+use crate::hil::recorder::{RecordingFailure, RecordingFile};
+use crate::hil::streams::Subscriptions;
 
 /// How fast the samples are republished.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -144,12 +146,9 @@ pub enum RepublishError {
     /// The answer recording could not be started.
     #[error(transparent)]
     RecordCreate(#[from] CreateError),
-    /// A message could not be recorded.
+    /// A message could not be recorded, or the answer recording could not be finished.
     #[error(transparent)]
-    RecordWrite(#[from] WriteError),
-    /// The answer recording could not be finished.
-    #[error(transparent)]
-    RecordFinish(#[from] FinishError),
+    Record(#[from] RecordingFailure),
     /// The recorder thread failed to start or panicked.
     #[error("the recorder thread of the republish failed: {0}")]
     RecorderThread(String),
@@ -212,6 +211,20 @@ pub fn republish(
     loaded: &LoadedRecording,
     options: &RepublishOptions,
 ) -> Result<RepublishSummary, RepublishError> {
+    republish_with_progress(loaded, options, &mut |_| {})
+}
+
+/// Measurements between two calls of a republish's progress callback.
+pub const REPUBLISH_PROGRESS_SAMPLES: u64 = 400;
+
+/// [`republish`], calling `on_progress` with the measurements published so far, out of
+/// [`RepublishProgress::total`], every [`REPUBLISH_PROGRESS_SAMPLES`] and at the end (the
+/// status line of `rsm-hil replay`).
+pub fn republish_with_progress(
+    loaded: &LoadedRecording,
+    options: &RepublishOptions,
+    on_progress: &mut dyn FnMut(RepublishProgress),
+) -> Result<RepublishSummary, RepublishError> {
     loaded.require(Stream::Measurement, "a republish")?;
     let mut measurements: Vec<Measurement> = loaded.recording.samples::<Measurement>().collect();
     measurements.sort_by_key(|m| m.seq);
@@ -255,6 +268,7 @@ pub fn republish(
         options,
         &ports,
         recorder.is_some(),
+        on_progress,
     );
     if recorder.is_some() {
         thread::sleep(STATE_GRACE);
@@ -280,6 +294,17 @@ pub fn republish(
     })
 }
 
+/// How far a republish is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RepublishProgress {
+    /// Measurements published.
+    pub published: u64,
+    /// Measurements answered by the controller so far.
+    pub answered: u64,
+    /// Measurements of the recording.
+    pub total: u64,
+}
+
 /// The publishing loop: (measurements answered, duration in s).
 fn publish_all(
     measurements: &[Measurement],
@@ -287,6 +312,7 @@ fn publish_all(
     options: &RepublishOptions,
     ports: &Ports,
     with_recorder: bool,
+    on_progress: &mut dyn FnMut(RepublishProgress),
 ) -> Result<(u64, f64), RepublishError> {
     let timeout_ns = u64::try_from(options.timeout.as_nanos()).unwrap_or(u64::MAX);
     // Wait until the controller (and the recorder thread) are connected: measurements have
@@ -308,7 +334,15 @@ fn publish_all(
     let start_ns = monotonic_now_ns();
     let t0_ns = measurements.first().map_or(0, |m| m.t_sample_ns);
     let mut answered = BTreeSet::new();
-    for measurement in measurements {
+    let total = measurements.len() as u64;
+    for (published, measurement) in (0_u64..).zip(measurements) {
+        if published.is_multiple_of(REPUBLISH_PROGRESS_SAMPLES) {
+            on_progress(RepublishProgress {
+                published,
+                answered: answered.len() as u64,
+                total,
+            });
+        }
         if let Pacing::Speed(speed) = options.pacing {
             let offset_ns = measurement.t_sample_ns.saturating_sub(t0_ns) as f64 / speed;
             sleep_until_ns(start_ns.saturating_add(offset_ns as u64));
@@ -328,6 +362,11 @@ fn publish_all(
     let last_seq = measurements.last().map_or(0, |m| m.seq);
     let deadline = monotonic_now_ns().saturating_add(timeout_ns.min(LAST_ANSWER_WAIT_NS));
     wait_for_answer(&ports.actuations, &mut answered, last_seq, deadline)?;
+    on_progress(RepublishProgress {
+        published: total,
+        answered: answered.len() as u64,
+        total,
+    });
     let duration_s = monotonic_now_ns().saturating_sub(start_ns) as f64 * 1e-9;
     let count = measurements
         .iter()
@@ -388,14 +427,19 @@ fn start_recorder(
     }
 }
 
-/// The recorder thread's subscriptions and writer.
+/// The streams the recorder thread records: the republished inputs and the answers.
+const RECORDED_STREAMS: [Stream; 4] = [
+    Stream::Setpoint,
+    Stream::Measurement,
+    Stream::Actuation,
+    Stream::ControllerState,
+];
+
+/// The recorder thread's subscriptions and file.
 struct RecorderParts {
     _node: IpcNode,
-    measurements: Subscriber<Measurement>,
-    setpoints: Subscriber<Setpoint>,
-    actuations: Subscriber<Actuation>,
-    states: Subscriber<ControllerState>,
-    writer: RecordingWriter<std::io::BufWriter<std::fs::File>>,
+    inputs: Subscriptions<RecordingFile>,
+    file: RecordingFile,
 }
 
 fn recorder_parts(
@@ -405,11 +449,11 @@ fn recorder_parts(
 ) -> Result<RecorderParts, RepublishError> {
     let node = IpcNode::new("replay-recorder", names)?;
     Ok(RecorderParts {
-        measurements: node.subscriber::<Measurement>(SubscriberRole::Recorder)?,
-        setpoints: node.subscriber::<Setpoint>(SubscriberRole::Recorder)?,
-        actuations: node.subscriber::<Actuation>(SubscriberRole::Recorder)?,
-        states: node.subscriber::<ControllerState>(SubscriberRole::Recorder)?,
-        writer: RecordingWriter::create(path, info, &WriterOptions::default())?,
+        inputs: Subscriptions::new(&node, SubscriberRole::Recorder, &RECORDED_STREAMS)?,
+        file: RecordingFile::new(
+            path.to_path_buf(),
+            RecordingWriter::create(path, info, &WriterOptions::default())?,
+        ),
         _node: node,
     })
 }
@@ -438,30 +482,17 @@ fn record_answers(
         // The flag is read before draining, so everything published before it was set is
         // drained once more after.
         let stopping = stop.load(Ordering::Acquire);
-        let mut any = false;
-        while let Some(s) = parts.setpoints.receive()? {
-            parts.writer.write(&s, monotonic_now_ns())?;
-            any = true;
-        }
-        while let Some(m) = parts.measurements.receive()? {
-            parts.writer.write(&m, monotonic_now_ns())?;
-            any = true;
-        }
-        while let Some(a) = parts.actuations.receive()? {
-            parts.writer.write(&a, monotonic_now_ns())?;
-            any = true;
-        }
-        while let Some(s) = parts.states.receive()? {
-            parts.writer.write(&s, monotonic_now_ns())?;
-            any = true;
+        let n = parts.inputs.drain_into(&mut parts.file)?;
+        if let Some(failure) = parts.file.failure() {
+            return Err(RepublishError::Record(failure.clone()));
         }
         if stopping {
             break;
         }
-        if !any {
+        if n == 0 {
             thread::sleep(Duration::from_micros(200));
         }
     }
-    let counts = parts.writer.finish()?;
+    let counts = parts.file.finish()?;
     Ok((path, counts))
 }

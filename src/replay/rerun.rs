@@ -113,6 +113,20 @@ impl Comparison {
 /// Feeds the recorded inputs of `recording` through `controller` (from its current state;
 /// build it fresh or [`CurrentController::reset`] it) and compares (module documentation).
 pub fn rerun(recording: &Recording, controller: &mut impl CurrentController) -> RerunReport {
+    rerun_with_progress(recording, controller, &mut |_, _| {})
+}
+
+/// Cycles between two calls of a re-run's progress callback.
+pub const RERUN_PROGRESS_CYCLES: u64 = 1000;
+
+/// [`rerun`], calling `on_progress(measurements done, measurements)` every
+/// [`RERUN_PROGRESS_CYCLES`] measurements and at the end (the status line of `rsm-hil replay
+/// --rerun`).
+pub fn rerun_with_progress(
+    recording: &Recording,
+    controller: &mut impl CurrentController,
+    on_progress: &mut dyn FnMut(u64, u64),
+) -> RerunReport {
     let mut measurements: Vec<Measurement> = recording.samples::<Measurement>().collect();
     measurements.sort_by_key(|m| m.seq);
     let setpoints: BTreeMap<u64, Setpoint> = recording
@@ -138,7 +152,11 @@ pub fn rerun(recording: &Recording, controller: &mut impl CurrentController) -> 
         missing_setpoints: 0,
         missing_states: 0,
     };
-    for measurement in &measurements {
+    let total = measurements.len() as u64;
+    for (done, measurement) in (0_u64..).zip(&measurements) {
+        if done.is_multiple_of(RERUN_PROGRESS_CYCLES) {
+            on_progress(done, total);
+        }
         let Some(recorded_actuation) = actuations.get(&measurement.seq) else {
             report.unanswered_measurements += 1;
             continue;
@@ -169,6 +187,7 @@ pub fn rerun(recording: &Recording, controller: &mut impl CurrentController) -> 
             None => report.missing_states += 1,
         }
     }
+    on_progress(total, total);
     report.first_divergence = comparison.first;
     report.identical = comparison.first.is_none();
     report.diffs = comparison

@@ -184,8 +184,7 @@ fn trial_metrics(
     let machine = match machines.0.entry(data_file) {
         std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
         std::collections::hash_map::Entry::Vacant(e) => {
-            let machine = MachineData::load(e.key())
-                .with_context(|| format!("{}: machine.data_file", path.display()))?;
+            let machine = crate::loader::machine_data(&config)?;
             e.insert(machine)
         }
     };

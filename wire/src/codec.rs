@@ -2,10 +2,10 @@
 //! the packed layout of the spec is the order of the `put`/`get` calls below.
 
 use crate::{
-    ACT_FRAME_LEN, Act, BOARD_NAME_LEN, BYE_FRAME_LEN, Bye, CRC_LEN, Frame, HEADER_LEN,
-    HELLO_ACK_FRAME_LEN, HELLO_FRAME_LEN, Header, Hello, HelloAck, Kind, MAGIC, MAX_DATAGRAM_LEN,
-    MEAS_FRAME_LEN, MIN_DATAGRAM_LEN, Meas, MissPolicy, PREFIX_LEN, Payload, Prefix,
-    STATUS_FRAME_LEN, Status, Truth, VERSION, WireError, header_flags,
+    ACT_FRAME_LEN, Act, BOARD_NAME_LEN, BYE_FRAME_LEN, Bye, CRC_LEN, Frame, HELLO_ACK_FRAME_LEN,
+    HELLO_FRAME_LEN, Header, Hello, HelloAck, Kind, MAGIC, MAX_DATAGRAM_LEN, MEAS_FRAME_LEN,
+    MIN_DATAGRAM_LEN, Meas, MissPolicy, PREFIX_LEN, Payload, Prefix, STATUS_FRAME_LEN, Status,
+    Truth, VERSION, WireError, header_flags,
 };
 
 /// Sequential little-endian writer over a frame buffer of the kind's exact size (the size
@@ -85,15 +85,17 @@ impl<const N: usize> Get<'_, N> {
     }
 }
 
-/// Writes header, payload and CRC into `buf` (exactly the kind's frame length).
+/// Writes the header into `buf` (exactly the kind's frame length) and returns the writer
+/// positioned at the payload. With [`end_frame`] it brackets the payload's `put_*` calls in
+/// one function, so that every offset is a constant after inlining and no bounds check is
+/// left (a closure in between kept the offsets at run time: 10 % of the MEAS codec time).
 #[inline(always)]
-fn write_frame<const N: usize>(
-    buf: &mut [u8; N],
+fn begin_frame<'a, const N: usize>(
+    buf: &'a mut [u8; N],
     kind: Kind,
     flags: u32,
     h: &Header,
-    body: impl FnOnce(&mut Put<N>),
-) {
+) -> Put<'a, N> {
     debug_assert_eq!(N, kind.frame_len());
     let mut p = Put { buf, at: 0 };
     p.bytes(&MAGIC);
@@ -104,10 +106,24 @@ fn write_frame<const N: usize>(
     p.u64(h.send_ns);
     p.u32(kind.payload_len() as u32);
     p.u32(flags);
-    body(&mut p);
-    debug_assert_eq!(p.at, HEADER_LEN + kind.payload_len());
+    p
+}
+
+/// Appends the CRC-32 of everything before it (the payload must be complete).
+#[inline(always)]
+fn end_frame<const N: usize>(mut p: Put<'_, N>) {
+    debug_assert_eq!(p.at, N - CRC_LEN);
     let crc = crate::crc32(&p.buf[..N - CRC_LEN]);
     p.u32(crc);
+}
+
+/// Encodes one frame kind: header, the payload's `put_*` calls, CRC.
+macro_rules! encode_frame {
+    ($out:expr, $kind:expr, $flags:expr, $header:expr, $put:ident($body:expr)) => {{
+        let mut p = begin_frame($out, $kind, $flags, $header);
+        $put(&mut p, $body);
+        end_frame(p);
+    }};
 }
 
 #[inline(always)]
@@ -196,44 +212,42 @@ const fn meas_flags(m: &Meas) -> u32 {
 impl Hello {
     /// Encodes a HELLO frame.
     pub fn encode(&self, header: &Header, out: &mut [u8; HELLO_FRAME_LEN]) {
-        write_frame(out, Kind::Hello, 0, header, |p| put_hello(p, self));
+        encode_frame!(out, Kind::Hello, 0, header, put_hello(self));
     }
 }
 
 impl HelloAck {
     /// Encodes a HELLO_ACK frame.
     pub fn encode(&self, header: &Header, out: &mut [u8; HELLO_ACK_FRAME_LEN]) {
-        write_frame(out, Kind::HelloAck, 0, header, |p| put_hello_ack(p, self));
+        encode_frame!(out, Kind::HelloAck, 0, header, put_hello_ack(self));
     }
 }
 
 impl Meas {
     /// Encodes a MEAS frame (header flag `HAS_TRUTH` set iff `truth` is `Some`).
     pub fn encode(&self, header: &Header, out: &mut [u8; MEAS_FRAME_LEN]) {
-        write_frame(out, Kind::Meas, meas_flags(self), header, |p| {
-            put_meas(p, self)
-        });
+        encode_frame!(out, Kind::Meas, meas_flags(self), header, put_meas(self));
     }
 }
 
 impl Act {
     /// Encodes an ACT frame.
     pub fn encode(&self, header: &Header, out: &mut [u8; ACT_FRAME_LEN]) {
-        write_frame(out, Kind::Act, 0, header, |p| put_act(p, self));
+        encode_frame!(out, Kind::Act, 0, header, put_act(self));
     }
 }
 
 impl Status {
     /// Encodes a STATUS frame.
     pub fn encode(&self, header: &Header, out: &mut [u8; STATUS_FRAME_LEN]) {
-        write_frame(out, Kind::Status, 0, header, |p| put_status(p, self));
+        encode_frame!(out, Kind::Status, 0, header, put_status(self));
     }
 }
 
 impl Bye {
     /// Encodes a BYE frame.
     pub fn encode(&self, header: &Header, out: &mut [u8; BYE_FRAME_LEN]) {
-        write_frame(out, Kind::Bye, 0, header, |p| put_bye(p, self));
+        encode_frame!(out, Kind::Bye, 0, header, put_bye(self));
     }
 }
 
@@ -341,30 +355,34 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, WireError> {
         return Err(WireError::TooLong { len, expected });
     }
     let wrong = WireError::TooShort { len, expected };
+    // Each arm reads header and payload in one function (see `begin_frame`).
+    macro_rules! parse_kind {
+        ($n:expr, $get:ident) => {{
+            let (header, flags, mut g) =
+                parse_header::<{ $n }>(bytes.try_into().map_err(|_| wrong)?, kind)?;
+            Ok(Frame {
+                header,
+                payload: $get(&mut g, flags)?,
+            })
+        }};
+    }
     match kind {
-        Kind::Hello => {
-            parse::<HELLO_FRAME_LEN>(bytes.try_into().map_err(|_| wrong)?, kind, get_hello)
-        }
-        Kind::HelloAck => {
-            parse::<HELLO_ACK_FRAME_LEN>(bytes.try_into().map_err(|_| wrong)?, kind, get_hello_ack)
-        }
-        Kind::Meas => parse::<MEAS_FRAME_LEN>(bytes.try_into().map_err(|_| wrong)?, kind, get_meas),
-        Kind::Act => parse::<ACT_FRAME_LEN>(bytes.try_into().map_err(|_| wrong)?, kind, get_act),
-        Kind::Status => {
-            parse::<STATUS_FRAME_LEN>(bytes.try_into().map_err(|_| wrong)?, kind, get_status)
-        }
-        Kind::Bye => parse::<BYE_FRAME_LEN>(bytes.try_into().map_err(|_| wrong)?, kind, get_bye),
+        Kind::Hello => parse_kind!(HELLO_FRAME_LEN, get_hello),
+        Kind::HelloAck => parse_kind!(HELLO_ACK_FRAME_LEN, get_hello_ack),
+        Kind::Meas => parse_kind!(MEAS_FRAME_LEN, get_meas),
+        Kind::Act => parse_kind!(ACT_FRAME_LEN, get_act),
+        Kind::Status => parse_kind!(STATUS_FRAME_LEN, get_status),
+        Kind::Bye => parse_kind!(BYE_FRAME_LEN, get_bye),
     }
 }
 
-/// Reads the header of a frame of the kind's exact size, checks its payload length and
-/// flags, then the payload with `body` (given the flags).
+/// Reads the header of a frame of the kind's exact size and checks its payload length and
+/// flags; returns the header, the flags and the reader positioned at the payload.
 #[inline(always)]
-fn parse<const N: usize>(
+fn parse_header<const N: usize>(
     bytes: &[u8; N],
     kind: Kind,
-    body: impl FnOnce(&mut Get<N>, u32) -> Result<Payload, WireError>,
-) -> Result<Frame, WireError> {
+) -> Result<(Header, u32, Get<'_, N>), WireError> {
     let mut g = Get { buf: bytes, at: 8 };
     let header = Header {
         session_id: g.u64(),
@@ -391,8 +409,7 @@ fn parse<const N: usize>(
             flags: flags & !allowed,
         });
     }
-    let payload = body(&mut g, flags)?;
-    Ok(Frame { header, payload })
+    Ok((header, flags, g))
 }
 
 fn policy(kind: Kind, code: u32) -> Result<MissPolicy, WireError> {

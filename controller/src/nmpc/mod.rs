@@ -47,9 +47,6 @@ use crate::qp::{QpError, QpSettings};
 
 pub use rti::RtiSolver;
 
-/// Largest supported number of shooting intervals.
-pub const MAX_SHOOTING_INTERVALS: usize = 100;
-
 /// Terminal weight `W_N` of eq. 14.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TerminalWeight {
@@ -64,7 +61,7 @@ pub enum TerminalWeight {
 /// Settings of the NMPC and its RTI.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NmpcSettings {
-    /// Number of shooting intervals `N` (1..=[`MAX_SHOOTING_INTERVALS`]).
+    /// Number of shooting intervals `N`, in [`rsm_config::NmpcConfig::SHOOTING_INTERVALS`].
     pub shooting_intervals: usize,
     /// Prediction horizon `T_h` in s.
     pub horizon_s: f64,
@@ -88,13 +85,28 @@ pub struct NmpcSettings {
 
 impl NmpcSettings {
     /// The settings of `[controller.nmpc]` for the sampling period `sample_period_s`; the
-    /// Newton step limit and line search and the QP tolerances keep their defaults.
-    pub fn from_config(config: &rsm_config::NmpcConfig, sample_period_s: f64) -> Self {
-        let terminal = match (config.terminal_cost, config.terminal_weight_flux) {
-            (rsm_config::TerminalCost::Explicit, Some(w)) => TerminalWeight::Explicit(w),
-            (rsm_config::TerminalCost::Explicit, None) => TerminalWeight::Explicit(f64::NAN),
-            (rsm_config::TerminalCost::Lqr, _) => TerminalWeight::Lqr,
+    /// Newton step limit and line search and the QP tolerances keep their defaults. The
+    /// terminal cost is the configuration's reading of `terminal_cost` with
+    /// `terminal_weight_flux` ([`rsm_config::NmpcConfig::terminal`]): an explicit cost
+    /// without its weight is an error naming the key. [`RtiSolver::new`] checks the other
+    /// values against the configuration's ranges.
+    pub fn from_config(
+        config: &rsm_config::NmpcConfig,
+        sample_period_s: f64,
+    ) -> Result<Self, NmpcError> {
+        let terminal = match config.terminal().map_err(NmpcError::Config)? {
+            rsm_config::Terminal::Lqr => TerminalWeight::Lqr,
+            rsm_config::Terminal::Explicit { weight_flux } => TerminalWeight::Explicit(weight_flux),
         };
+        Ok(Self::with_terminal(config, terminal, sample_period_s))
+    }
+
+    /// The values of `config` with the terminal weight `terminal`.
+    fn with_terminal(
+        config: &rsm_config::NmpcConfig,
+        terminal: TerminalWeight,
+        sample_period_s: f64,
+    ) -> Self {
         Self {
             shooting_intervals: config.shooting_intervals,
             horizon_s: config.horizon_s,
@@ -123,10 +135,15 @@ impl NmpcSettings {
 }
 
 impl Default for NmpcSettings {
-    /// The paper's setup: N = 2, T_h = 3.2 ms, T_s = 250 us, W = blkdiag(312.5 I, 1e-4 I),
-    /// LQR terminal cost, disk and hexagon, 50 QP iterations.
+    /// The paper's setup (`[controller.nmpc]`'s defaults, whose terminal cost is the LQR):
+    /// N = 2, T_h = 3.2 ms, T_s = 250 us, W = blkdiag(312.5 I, 1e-4 I), LQR terminal cost,
+    /// disk and hexagon, 50 QP iterations.
     fn default() -> Self {
-        Self::from_config(&rsm_config::NmpcConfig::default(), 250e-6)
+        Self::with_terminal(
+            &rsm_config::NmpcConfig::default(),
+            TerminalWeight::Lqr,
+            250e-6,
+        )
     }
 }
 
@@ -211,16 +228,19 @@ pub enum PrepareError {
 /// Why an [`RtiSolver`] could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum NmpcError {
-    /// A setting is out of range.
+    /// A setting is outside the configuration's range of its key.
     #[error("controller.nmpc: {field} = {value}: {reason}")]
     Setting {
         /// The setting (config key name).
         field: &'static str,
         /// Its value.
         value: f64,
-        /// What is required.
-        reason: &'static str,
+        /// What is required (the configuration's reason, e.g. `must be > 0`).
+        reason: String,
     },
+    /// The configuration's terminal cost and weight do not go together.
+    #[error("{0}")]
+    Config(rsm_config::Problem),
     /// The integrator could not be set up.
     #[error("controller.nmpc: GL2 integrator: {0}")]
     Integrator(#[from] CollocationSetupError),
@@ -236,4 +256,42 @@ pub enum NmpcError {
     /// The initial preparation failed.
     #[error("controller.nmpc: initial preparation: {0}")]
     Prepare(#[from] PrepareError),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The default settings are those of `[controller.nmpc]`'s defaults (the terminal cost
+    /// the default spells out is the one `from_config` reads), and an explicit cost
+    /// without its weight is the configuration's problem, not a NaN weight.
+    #[test]
+    fn settings_follow_the_configuration() -> Result<(), NmpcError> {
+        let config = rsm_config::NmpcConfig::default();
+        assert_eq!(
+            NmpcSettings::from_config(&config, 250e-6)?,
+            NmpcSettings::default()
+        );
+        let explicit = rsm_config::NmpcConfig {
+            terminal_cost: rsm_config::TerminalCost::Explicit,
+            terminal_weight_flux: Some(87.0),
+            ..config.clone()
+        };
+        assert_eq!(
+            NmpcSettings::from_config(&explicit, 250e-6)?.terminal,
+            TerminalWeight::Explicit(87.0)
+        );
+        let missing = rsm_config::NmpcConfig {
+            terminal_weight_flux: None,
+            ..explicit
+        };
+        match NmpcSettings::from_config(&missing, 250e-6) {
+            Err(NmpcError::Config(problem)) => {
+                assert_eq!(problem.key, "controller.nmpc.terminal_weight_flux");
+                assert_eq!(problem.value, "(missing)");
+            }
+            other => panic!("{other:?}"),
+        }
+        Ok(())
+    }
 }

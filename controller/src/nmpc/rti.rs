@@ -1,6 +1,7 @@
 //! The real-time iteration for eq. 14: [`RtiSolver`].
 
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+use rsm_config::{NmpcConfig, RealRange};
 use rsm_inverter::{disk_radius_v, project_onto_disk, safety_hexagon_dq};
 use rsm_machine::greybox::GreyBoxFlux;
 
@@ -8,8 +9,8 @@ use super::condensing::{Condenser, LinearStage, StageCosts};
 use super::ocp::{OcpWeights, disk_curvature, disk_gradient, disk_offset};
 use super::riccati::dare;
 use super::{
-    MAX_SHOOTING_INTERVALS, NmpcError, NmpcParams, NmpcReferences, NmpcSettings, PrepareError,
-    PrepareStatus, RtiOutput, RtiStatus, TerminalWeight,
+    NmpcError, NmpcParams, NmpcReferences, NmpcSettings, PrepareError, PrepareStatus, RtiOutput,
+    RtiStatus, TerminalWeight,
 };
 use crate::collocation::{CollocationError, Gl2Integrator, StepInputs};
 use crate::qp::{ActiveSetQp, QpStatus};
@@ -57,57 +58,51 @@ pub struct RtiSolver {
     last_output: Vector2<f64>,
 }
 
-fn check(field: &'static str, value: f64, ok: bool, reason: &'static str) -> Result<(), NmpcError> {
-    if ok {
-        Ok(())
-    } else {
-        Err(NmpcError::Setting {
-            field,
-            value,
-            reason,
-        })
-    }
+/// `Ok` if `result` (a range check of `rsm_config::range`) passed, else the setting's error.
+fn check<T>(field: &'static str, value: f64, result: Result<T, String>) -> Result<(), NmpcError> {
+    result.map(|_| ()).map_err(|reason| NmpcError::Setting {
+        field,
+        value,
+        reason,
+    })
 }
 
+/// The settings against the ranges of their configuration keys (one definition, in
+/// `rsm_config`): settings built in code get the checks a configuration file gets.
 fn validate(settings: &NmpcSettings) -> Result<(), NmpcError> {
     let n = settings.shooting_intervals;
     check(
         "shooting_intervals",
         n as f64,
-        (1..=MAX_SHOOTING_INTERVALS).contains(&n),
-        "must be in 1..=100",
+        NmpcConfig::SHOOTING_INTERVALS.check_usize(n),
     )?;
-    let finite_pos = |v: f64| v.is_finite() && v > 0.0;
     check(
         "horizon_s",
         settings.horizon_s,
-        finite_pos(settings.horizon_s),
-        "must be finite and > 0",
+        NmpcConfig::HORIZON_S.check(settings.horizon_s),
     )?;
+    // Not a key of `[controller.nmpc]` (the configuration's is `run.rate_hz`): 0 means no
+    // shift of the iterate between samples.
     check(
         "sample_period_s",
         settings.sample_period_s,
-        settings.sample_period_s.is_finite() && settings.sample_period_s >= 0.0,
-        "must be finite and >= 0 (0: no shift)",
+        RealRange::NonNegative { max: f64::MAX }.check(settings.sample_period_s),
     )?;
     check(
         "stage_weight_flux",
         settings.stage_weight_flux,
-        finite_pos(settings.stage_weight_flux),
-        "must be finite and > 0",
+        NmpcConfig::STAGE_WEIGHT.check(settings.stage_weight_flux),
     )?;
     check(
         "stage_weight_voltage",
         settings.stage_weight_voltage,
-        finite_pos(settings.stage_weight_voltage),
-        "must be finite and > 0",
+        NmpcConfig::STAGE_WEIGHT.check(settings.stage_weight_voltage),
     )?;
     if let TerminalWeight::Explicit(w) = settings.terminal {
         check(
             "terminal_weight_flux",
             w,
-            w.is_finite() && w >= 0.0,
-            "must be finite and >= 0",
+            NmpcConfig::TERMINAL_WEIGHT_FLUX.check(w),
         )?;
     }
     Ok(())
