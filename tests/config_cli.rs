@@ -5,33 +5,15 @@ mod cli_support;
 use std::path::{Path, PathBuf};
 
 use cli_support::rsm_hil;
+use rsm_test_support::TestDir;
 
 fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
 }
 
 /// A scratch directory, removed on drop.
-struct TestDir(PathBuf);
-
-impl TestDir {
-    fn new(name: &str) -> Self {
-        let path = std::env::temp_dir().join(format!("rsm-hil-cli-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&path);
-        std::fs::create_dir_all(&path).expect("create test directory");
-        Self(path)
-    }
-
-    fn write(&self, name: &str, contents: &str) -> PathBuf {
-        let path = self.0.join(name);
-        std::fs::write(&path, contents).expect("write test file");
-        path
-    }
-}
-
-impl Drop for TestDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
+fn test_dir(name: &str) -> TestDir {
+    TestDir::new(&format!("rsm-hil-cli-{name}"))
 }
 
 fn repo_config(name: &str) -> PathBuf {
@@ -65,7 +47,7 @@ fn check_default_prints_the_resolved_configuration() {
 
 #[test]
 fn check_bad_file_exits_2_with_file_key_and_reason() {
-    let dir = TestDir::new("bad");
+    let dir = test_dir("bad");
     let file = dir.write(
         "bad.toml",
         &format!(
@@ -87,7 +69,7 @@ fn check_bad_file_exits_2_with_file_key_and_reason() {
 
 #[test]
 fn check_unknown_key_and_missing_file_exit_2() {
-    let dir = TestDir::new("unknown");
+    let dir = test_dir("unknown");
     let file = dir.write("typo.toml", "[run]\nrate_hertz = 4000.0\n");
     let output = rsm_hil(&["config", "check", &file.display().to_string()]);
     assert_eq!(output.status.code(), Some(2));
@@ -97,7 +79,7 @@ fn check_unknown_key_and_missing_file_exit_2() {
         "{stderr}"
     );
 
-    let absent = dir.0.join("absent.toml").display().to_string();
+    let absent = dir.path.join("absent.toml").display().to_string();
     let output = rsm_hil(&["config", "check", &absent]);
     assert_eq!(output.status.code(), Some(2));
     let stderr = text(&output.stderr);
@@ -109,7 +91,7 @@ fn check_unknown_key_and_missing_file_exit_2() {
 
 #[test]
 fn check_invalid_machine_data_exits_2_naming_the_key() {
-    let dir = TestDir::new("bad-data");
+    let dir = test_dir("bad-data");
     dir.write("broken.json", "{\"rsm\": 1}");
     let file = dir.write(
         "c.toml",

@@ -157,8 +157,7 @@ fn shipped_parameter_file_matches_a_fresh_fit() -> TestResult {
 
 #[test]
 fn write_produces_a_file_that_loads_back_to_the_reported_values() -> TestResult {
-    let dir = std::env::temp_dir().join(format!("rsm-hil-fit-flux-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
+    let dir = rsm_test_support::scratch_dir("rsm-hil-fit-flux");
     let target = dir.join("fit.toml");
     let target_str = target.to_str().ok_or("temp path is not UTF-8")?;
     let out = fit_flux(&["--write", target_str])?;

@@ -121,8 +121,15 @@ fn by_place(seen: &rsm_alloc_counter::WindowAllocations) -> (u64, u64, Vec<(&str
     )
 }
 
+/// The steady-state window is one for the whole process: the two loop tests must not run
+/// at once (one's set-up would fall into the other's window).
+static LOOP_TESTS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 #[test]
 fn the_plant_and_controller_loops_allocate_only_in_publish() {
+    let _serial = LOOP_TESTS
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let mut config = Config::load(root.join("config/default.toml")).expect("default config");
     config.run.mode = RunMode::Lockstep;
@@ -290,6 +297,9 @@ const BRIDGE_PUBLISHES: u64 = 4;
 /// per publish), the controller as in the emulator run.
 #[test]
 fn the_bridge_and_endpoint_loops_allocate_only_in_publish() {
+    let _serial = LOOP_TESTS
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     use rsm_hil::hil::bridge::{BridgeOptions, run_bridge};
     use rsm_hil::hil::endpoint::run_endpoint;
 

@@ -7,7 +7,7 @@ use std::path::Path;
 
 use serde_json::Value;
 
-use cli_support::{json_of, rsm_hil};
+use cli_support::{json_of, keys, rsm_hil};
 
 type TestResult = Result<(), Box<dyn std::error::Error>>;
 
@@ -15,18 +15,6 @@ fn number(value: &Value, key: &str) -> f64 {
     value[key]
         .as_f64()
         .unwrap_or_else(|| panic!("{key} missing in {value}"))
-}
-
-/// The keys of an object, sorted.
-fn keys(value: &Value) -> Vec<String> {
-    let mut keys: Vec<String> = value
-        .as_object()
-        .expect("JSON object")
-        .keys()
-        .cloned()
-        .collect();
-    keys.sort();
-    keys
 }
 
 /// Default table: 41 points over ±72 N*m, exactly the documented keys, each point's
@@ -163,8 +151,7 @@ fn invalid_machine_file_exits_2_naming_the_field() -> TestResult {
     let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/rsm_fem.json");
     let mut json: Value = serde_json::from_str(&std::fs::read_to_string(shipped)?)?;
     json["fem"]["i_q_a"][3] = Value::from(100.0);
-    let dir = std::env::temp_dir().join(format!("rsm-hil-mtpa-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
+    let dir = rsm_test_support::scratch_dir("rsm-hil-mtpa-cli");
     let path = dir.join("bad_machine.json");
     std::fs::write(&path, serde_json::to_string(&json)?)?;
     let path_text = path.display().to_string();

@@ -65,10 +65,7 @@ fn operating_point() -> &'static OperatingPoint {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rsm-hil-open-loop-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch directory");
-    dir
+    rsm_test_support::scratch_dir(&format!("rsm-hil-open-loop-{name}"))
 }
 
 fn open_loop(input: &Path, extra: &[&str]) -> Output {

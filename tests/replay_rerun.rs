@@ -234,7 +234,10 @@ fn a_rerun_shows_a_status_line_on_a_terminal_only() -> Result<(), Box<dyn Error>
         text.contains(&format!("/{CYCLES} cycles,")) && text.contains("left"),
         "no status line:\n{text}"
     );
-    assert!(text.contains("identical:                yes"), "no report:\n{text}");
+    assert!(
+        text.contains("identical:                yes"),
+        "no report:\n{text}"
+    );
     for args in [
         vec!["replay", path.to_str().ok_or("path")?, "--rerun"],
         vec!["replay", path.to_str().ok_or("path")?, "--rerun", "--json"],

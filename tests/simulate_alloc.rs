@@ -7,6 +7,7 @@ mod simulate_support;
 use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_config::{ControllerKind, VsiModel};
 use rsm_hil::simulation::Simulation;
+use rsm_test_support::assert_no_allocations;
 use simulate_support::{config, custom_scenario, machine};
 
 #[global_allocator]
@@ -27,13 +28,7 @@ fn a_cycle_does_not_allocate() {
                 }
             });
             assert_eq!(simulation.next_cycle(), 400);
-            assert_eq!(
-                allocations.count,
-                0,
-                "{kind:?} {vsi:?}: {} allocations in 400 cycles; first allocation at:\n{}",
-                allocations.count,
-                allocations.where_first()
-            );
+            assert_no_allocations(&allocations, format_args!("{kind:?} {vsi:?}, 400 cycles"));
         }
     }
 }
@@ -41,8 +36,5 @@ fn a_cycle_does_not_allocate() {
 /// The counter does see allocations (so the test above can fail).
 #[test]
 fn counter_sees_an_allocation() {
-    let ((), allocations) = counted(false, || {
-        std::hint::black_box(Vec::<u8>::with_capacity(16));
-    });
-    assert!(allocations.count >= 1);
+    rsm_test_support::assert_counter_sees_an_allocation();
 }

@@ -6,29 +6,13 @@ mod cli_support;
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-use serde_json::Value;
-
-use cli_support::{json_of, rsm_hil};
+use cli_support::{json_of, keys, rsm_hil};
 
 type TestResult = Result<(), Box<dyn std::error::Error>>;
 
-/// The keys of an object, sorted.
-fn keys(value: &Value) -> Vec<String> {
-    let mut keys: Vec<String> = value
-        .as_object()
-        .expect("JSON object")
-        .keys()
-        .cloned()
-        .collect();
-    keys.sort();
-    keys
-}
-
 /// A fresh directory for one test's files.
 fn scratch(test: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rsm-hil-{test}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("scratch directory");
-    dir
+    rsm_test_support::scratch_dir(&format!("rsm-hil-{test}"))
 }
 
 /// A short scenario file: 0 and 29 N*m of 20 ms each at 157 rad/s (160 cycles).

@@ -15,10 +15,7 @@ type TestResult = Result<(), Box<dyn std::error::Error>>;
 
 /// A fresh directory for one test's files.
 fn scratch(test: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rsm-hil-set-{test}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch directory");
-    dir
+    rsm_test_support::scratch_dir(&format!("rsm-hil-set-{test}"))
 }
 
 /// The repository's `config/` directory.

@@ -2,6 +2,7 @@
 
 use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_config::Scenario;
+use rsm_test_support::assert_no_allocations;
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
@@ -19,11 +20,6 @@ fn torque_reference_does_not_allocate() {
             + scenario.torque_ref_at(-1.0)
             + scenario.duration_s()
     });
-    assert_eq!(
-        allocations.count,
-        0,
-        "torque_ref_at allocated, the first at {}",
-        allocations.where_first()
-    );
+    assert_no_allocations(&allocations, format_args!("torque_ref_at"));
     assert!(sum.is_finite());
 }

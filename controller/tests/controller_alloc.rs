@@ -7,6 +7,7 @@ use rsm_config::{Config, ControllerKind};
 use rsm_controller::{CurrentController, build_controller};
 use rsm_ipc::{Measurement, Setpoint};
 use rsm_machine::fem::MachineData;
+use rsm_test_support::assert_no_allocations;
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -49,21 +50,12 @@ fn feedback_and_prepare_do_not_allocate() {
                 controller.prepare();
             }
         });
-        assert_eq!(
-            allocations.count,
-            0,
-            "{kind:?}: {} allocations in 2000 cycles; first allocation at:\n{}",
-            allocations.count,
-            allocations.where_first()
-        );
+        assert_no_allocations(&allocations, format_args!("{kind:?}, 2000 cycles"));
     }
 }
 
 /// The counter does see allocations (so the test above can fail).
 #[test]
 fn counter_sees_an_allocation() {
-    let ((), allocations) = counted(false, || {
-        std::hint::black_box(Vec::<u8>::with_capacity(16));
-    });
-    assert!(allocations.count >= 1);
+    rsm_test_support::assert_counter_sees_an_allocation();
 }

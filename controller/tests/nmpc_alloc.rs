@@ -8,6 +8,7 @@ use nalgebra::Vector2;
 use nmpc_support::{ModelPlant, R_S_OHM, greybox, params, psi_low, refs_58, settings};
 use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_controller::nmpc::{RtiSolver, RtiStatus};
+use rsm_test_support::assert_no_allocations;
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -27,12 +28,7 @@ fn feedback_and_prepare_do_not_allocate() -> Result<(), Box<dyn std::error::Erro
                 rti.prepare();
                 out
             });
-            assert_eq!(
-                allocations.count,
-                0,
-                "N = {n}, cycle {cycle}: allocated; first allocation at:\n{}",
-                allocations.where_first()
-            );
+            assert_no_allocations(&allocations, format_args!("N = {n}, cycle {cycle}"));
             assert_eq!(out.status, RtiStatus::Solved);
             iterations += out.qp_iterations;
             plant.step(&applied, &p);

@@ -7,6 +7,7 @@ mod qp_support;
 use qp_support::{Kind, Rng, random_qp};
 use rsm_alloc_counter::{CountingAllocator, counted};
 use rsm_controller::qp::{ActiveSetQp, QpSettings};
+use rsm_test_support::assert_no_allocations;
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -32,12 +33,7 @@ fn set_hessian_and_solve_do_not_allocate() {
             let warm = solver.solve(&qp.g, &qp.a, &qp.b, true);
             (cold, warm)
         });
-        assert_eq!(
-            allocations.count,
-            0,
-            "case {case}: allocated; first allocation at:\n{}",
-            allocations.where_first()
-        );
+        assert_no_allocations(&allocations, format_args!("case {case}"));
         assert_eq!(cold, warm);
     }
 }

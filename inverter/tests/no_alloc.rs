@@ -15,6 +15,7 @@ use rsm_inverter::{
     limit_to_hexagon, project_onto_disk, rotate, safety_hexagon_dq, safety_hexagon_vertices_dq,
     segments_from_duty, svm_from_alpha_beta,
 };
+use rsm_test_support::assert_no_allocations;
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -54,10 +55,5 @@ fn real_time_functions_do_not_allocate() {
         checksum
     });
     black_box(checksum);
-    assert_eq!(
-        allocations.count,
-        0,
-        "allocations on the real-time path; first allocation at:\n{}",
-        allocations.where_first()
-    );
+    assert_no_allocations(&allocations, format_args!("the real-time path"));
 }

@@ -52,6 +52,7 @@ mod plant;
 pub mod pmsm;
 pub mod sensors;
 pub mod shaft;
+mod switching;
 
 pub use error::PlantError;
 pub use params::{PlantParams, ShaftMode};

@@ -59,8 +59,9 @@ use crate::shaft::ShaftParams;
 /// Number of state components.
 pub(crate) const STATE_LEN: usize = 9;
 
-/// Index of each state component.
-pub(crate) mod idx {
+/// Index of each state component (read and written through [`StateView`] and
+/// [`VoltageIntegral`] only).
+mod idx {
     /// RSM rotor-frame flux d, q in Wb.
     pub const PSI_D: usize = 0;
     pub const PSI_Q: usize = 1;
@@ -112,6 +113,96 @@ pub(crate) type Dynamic = SVector<f64, DYNAMIC_LEN>;
 #[inline]
 pub(crate) fn dynamic(x: &State) -> Dynamic {
     x.fixed_rows::<DYNAMIC_LEN>(0).into_owned()
+}
+
+/// The state at rest electrically (zero flux, zero load-machine current, zero voltage
+/// integral) at the speed `omega_m_rad_s`, the angle `theta_m_rad` and the DC-link voltage
+/// `u_dc_v`.
+pub(crate) fn initial_state(omega_m_rad_s: f64, theta_m_rad: f64, u_dc_v: f64) -> State {
+    let mut x = State::zeros();
+    x[idx::OMEGA_M] = omega_m_rad_s;
+    x[idx::THETA_M] = theta_m_rad;
+    x[idx::U_DC] = u_dc_v;
+    x
+}
+
+/// The components of a state or of its dynamic part by name (see [`idx`] for the layout).
+pub(crate) trait StateView {
+    /// RSM rotor-frame flux in Wb.
+    fn psi_dq_wb(&self) -> Vector2<f64>;
+    /// Sets the RSM rotor-frame flux in Wb.
+    fn set_psi_dq_wb(&mut self, psi_dq_wb: &Vector2<f64>);
+    /// Load-machine rotor-frame current in A.
+    fn i_pmsm_dq_a(&self) -> Vector2<f64>;
+    /// Mechanical speed in rad/s.
+    fn omega_m_rad_s(&self) -> f64;
+    /// Sets the mechanical speed in rad/s.
+    fn set_omega_m_rad_s(&mut self, omega_m_rad_s: f64);
+    /// Mechanical angle (not wrapped) in rad.
+    fn theta_m_rad(&self) -> f64;
+    /// DC-link voltage in V.
+    fn u_dc_v(&self) -> f64;
+}
+
+/// [`StateView`] for vector types holding at least the dynamic components.
+macro_rules! impl_state_view {
+    ($($t:ty),*) => {$(
+        impl StateView for $t {
+            #[inline(always)]
+            fn psi_dq_wb(&self) -> Vector2<f64> {
+                Vector2::new(self[idx::PSI_D], self[idx::PSI_Q])
+            }
+            #[inline(always)]
+            fn set_psi_dq_wb(&mut self, psi_dq_wb: &Vector2<f64>) {
+                self[idx::PSI_D] = psi_dq_wb.x;
+                self[idx::PSI_Q] = psi_dq_wb.y;
+            }
+            #[inline(always)]
+            fn i_pmsm_dq_a(&self) -> Vector2<f64> {
+                Vector2::new(self[idx::I_PMSM_D], self[idx::I_PMSM_Q])
+            }
+            #[inline(always)]
+            fn omega_m_rad_s(&self) -> f64 {
+                self[idx::OMEGA_M]
+            }
+            #[inline(always)]
+            fn set_omega_m_rad_s(&mut self, omega_m_rad_s: f64) {
+                self[idx::OMEGA_M] = omega_m_rad_s;
+            }
+            #[inline(always)]
+            fn theta_m_rad(&self) -> f64 {
+                self[idx::THETA_M]
+            }
+            #[inline(always)]
+            fn u_dc_v(&self) -> f64 {
+                self[idx::U_DC]
+            }
+        }
+    )*};
+}
+
+impl_state_view!(State, Dynamic);
+
+/// The period integral of the applied RSM rotor-frame voltage (a quadrature of the full
+/// state only).
+pub(crate) trait VoltageIntegral {
+    /// The integral since the last reset in V*s.
+    fn u_integral_dq_v_s(&self) -> Vector2<f64>;
+    /// Resets the integral to zero.
+    fn reset_u_integral(&mut self);
+}
+
+impl VoltageIntegral for State {
+    #[inline]
+    fn u_integral_dq_v_s(&self) -> Vector2<f64> {
+        Vector2::new(self[idx::U_D_INTEGRAL], self[idx::U_Q_INTEGRAL])
+    }
+
+    #[inline]
+    fn reset_u_integral(&mut self) {
+        self[idx::U_D_INTEGRAL] = 0.0;
+        self[idx::U_Q_INTEGRAL] = 0.0;
+    }
 }
 
 /// The RSM's voltage source over an interval.
@@ -452,16 +543,16 @@ impl<M: FluxModel> Model<M> {
     /// simulation. The rotation is `sin_cos` of the angle (the cache's base values at
     /// the base angle, the same bits).
     pub fn outputs_peek(&self, x: &Dynamic) -> Outputs {
-        let psi = Vector2::new(x[idx::PSI_D], x[idx::PSI_Q]);
+        let psi = x.psi_dq_wb();
         let i = self.rsm_current_peek_a(&psi);
-        let i_pmsm = Vector2::new(x[idx::I_PMSM_D], x[idx::I_PMSM_Q]);
+        let i_pmsm = x.i_pmsm_dq_a();
         Outputs {
             i_rsm_dq_a: i,
             torque_rsm_nm: rsm_machine::torque_nm(self.rsm_pole_pairs, &i, &psi),
             torque_pmsm_nm: self.pmsm.torque_nm(&i_pmsm),
             rsm_rotation: rotation(
                 self.rsm_angle
-                    .cos_sin_exact(self.rsm_pole_pairs * x[idx::THETA_M]),
+                    .cos_sin_exact(self.rsm_pole_pairs * x.theta_m_rad()),
             ),
         }
     }
@@ -470,13 +561,13 @@ impl<M: FluxModel> Model<M> {
     /// enter the right-hand side), with the inverters' vectors of the step's `frame`.
     #[inline(always)]
     fn derivative(&mut self, x: &Dynamic, drive: &Drive, frame: &StepFrame) -> Rates {
-        let theta = x[idx::THETA_M];
+        let theta = x.theta_m_rad();
         let (omega, free) = match drive.shaft {
             ShaftDrive::Held(omega) => (omega, false),
-            ShaftDrive::Free => (x[idx::OMEGA_M], true),
+            ShaftDrive::Free => (x.omega_m_rad_s(), true),
         };
-        let u_dc = x[idx::U_DC];
-        let psi = Vector2::new(x[idx::PSI_D], x[idx::PSI_Q]);
+        let u_dc = x.u_dc_v();
+        let psi = x.psi_dq_wb();
         let i = self.rsm_current_a(&psi);
 
         // RSM (eq. 3 with v = 0, voltage by eq. 13, torque by eq. 2).
@@ -498,7 +589,7 @@ impl<M: FluxModel> Model<M> {
         let torque_rsm = rsm_machine::torque_nm(self.rsm_pole_pairs, &i, &psi);
 
         // Load machine (off with the ideal speed source).
-        let i_pmsm = Vector2::new(x[idx::I_PMSM_D], x[idx::I_PMSM_Q]);
+        let i_pmsm = x.i_pmsm_dq_a();
         let (di_pmsm, i_dc_pmsm, torque_pmsm, i_pmsm_on) = if free {
             let leg_dq = self.pmsm_angle.rotor_frame_in_step(
                 self.pmsm.pole_pairs * theta,
@@ -574,7 +665,7 @@ impl<M: FluxModel> Model<M> {
     /// for the machines whose inverter is modelled) and the inverters' vectors there.
     #[inline(always)]
     fn begin_step(&mut self, x: &State, drive: &Drive) -> StepFrame {
-        let theta = x[idx::THETA_M];
+        let theta = x.theta_m_rad();
         let rsm_leg_dq_per_v = match drive.rsm {
             RsmSource::Legs(leg_ab) => {
                 self.rsm_angle.begin_step(self.rsm_pole_pairs * theta);
@@ -622,7 +713,7 @@ impl<M: FluxModel> Model<M> {
         h: f64,
     ) -> Dynamic {
         let mut x = *x0;
-        let mut psi = Vector2::new(x0[idx::PSI_D], x0[idx::PSI_Q]);
+        let mut psi = x0.psi_dq_wb();
         let mut resistive = Vector2::zeros();
         let mut first = true;
         for (&a, kj) in row.iter().zip(k).take(stage) {
@@ -641,8 +732,7 @@ impl<M: FluxModel> Model<M> {
             }
         }
         psi -= resistive;
-        x[idx::PSI_D] = psi.x;
-        x[idx::PSI_Q] = psi.y;
+        x.set_psi_dq_wb(&psi);
         x
     }
 
@@ -691,7 +781,7 @@ impl<M: FluxModel> Model<M> {
             return;
         }
         if let ShaftDrive::Held(omega) = drive.shaft {
-            x[idx::OMEGA_M] = omega;
+            x.set_omega_m_rad_s(omega);
         }
         // Number of steps: ceil(duration/h), robust to rounding of an exact multiple.
         let ratio = duration_s / self.max_step_s;

@@ -36,20 +36,20 @@
 
 use nalgebra::{Vector2, Vector3};
 use rsm_config::{Config, VsiModel};
-use rsm_inverter::{
-    abc_from_alpha_beta, alpha_beta_mean_from_duty, segments_from_duty, svm_from_alpha_beta,
-};
+use rsm_inverter::{abc_from_alpha_beta, alpha_beta_mean_from_duty};
 use rsm_ipc::{Actuation, Measurement, PlantTruth};
 use rsm_machine::FluxModel;
 use rsm_machine::fem::{FemFluxMap, MachineData};
 
 use crate::error::PlantError;
 use crate::model::{
-    Drive, Meters, Model, Outputs, RsmSource, ShaftDrive, State, dynamic, idx, meter,
+    Drive, Meters, Model, Outputs, RsmSource, ShaftDrive, State, StateView, VoltageIntegral,
+    dynamic, initial_state, meter,
 };
 use crate::params::{PlantParams, ShaftMode};
-use crate::pmsm::{PmsmCommand, PmsmController};
+use crate::pmsm::{DelayedInverter, PmsmCommand, PmsmController};
 use crate::sensors::{Sensors, wrap_angle_rad};
+use crate::switching::EdgeScheduler;
 
 /// Time integrals of the power flows since t = 0, in J (integrated with the state when
 /// `plant.energy_meters` is on).
@@ -118,11 +118,9 @@ pub struct Plant<M: FluxModel = FemFluxMap> {
     /// Whether the sampling-instant work of period `k` (load-machine control) is done.
     period_started: bool,
     pmsm: PmsmController,
-    pmsm_applied_ab_per_v: Vector2<f64>,
-    pmsm_next_ab_per_v: Vector2<f64>,
+    /// The load machine's inverter with its one period of delay.
+    pmsm_inverter: DelayedInverter,
     pmsm_command: PmsmCommand,
-    /// With the at-speed start, the first load-machine command is applied at once.
-    pmsm_prime: bool,
     sensors: Sensors,
     u_applied_dq_v: Vector2<f64>,
     invalid_actuations: u64,
@@ -130,9 +128,6 @@ pub struct Plant<M: FluxModel = FemFluxMap> {
     /// measurement, the truth and the torque feed-forward); `None` after the state changed.
     outputs_now: Option<Outputs>,
 }
-
-/// A constant-level interval boundary of the switching pattern: `(time, leg, level)`.
-type Edge = (f64, usize, bool);
 
 /// Duty cycles checked: clamped to `[0, 1]`; `None` if any is not finite.
 fn checked_duty(duty_abc: &[f64; 3]) -> Option<Vector3<f64>> {
@@ -172,15 +167,13 @@ impl<M: FluxModel> Plant<M> {
     pub fn from_params(params: PlantParams, flux_map: M) -> Result<Self, PlantError> {
         params.validate()?;
         let period_s = params.period_s();
-        let mut x = State::zeros();
         let start_speed = params.start_speed_rad_s;
-        x[idx::OMEGA_M] = start_speed;
-        x[idx::THETA_M] = params.start_angle_rad;
-        x[idx::U_DC] = if params.dc_link.ideal {
+        let u_dc_start = if params.dc_link.ideal {
             params.dc_link.supply_voltage_v
         } else {
             params.dc_link.initial_voltage_v
         };
+        let x = initial_state(start_speed, params.start_angle_rad, u_dc_start);
         let model = Model::new(
             flux_map,
             params.current_box,
@@ -196,7 +189,9 @@ impl<M: FluxModel> Plant<M> {
         );
         let pmsm = PmsmController::new(params.pmsm, &params.load_machine, period_s, start_speed);
         let sensors = Sensors::new(&params.sensors);
-        let pmsm_prime = params.shaft_mode == ShaftMode::LoadMachine && start_speed != 0.0;
+        // With the at-speed start, the first load-machine command is applied at once.
+        let pmsm_inverter =
+            DelayedInverter::new(params.shaft_mode == ShaftMode::LoadMachine && start_speed != 0.0);
         Ok(Self {
             params,
             model,
@@ -206,10 +201,8 @@ impl<M: FluxModel> Plant<M> {
             offset_s: 0.0,
             period_started: false,
             pmsm,
-            pmsm_applied_ab_per_v: Vector2::zeros(),
-            pmsm_next_ab_per_v: Vector2::zeros(),
+            pmsm_inverter,
             pmsm_command: PmsmCommand::default(),
-            pmsm_prime,
             sensors,
             u_applied_dq_v: Vector2::zeros(),
             invalid_actuations: 0,
@@ -258,7 +251,7 @@ impl<M: FluxModel> Plant<M> {
 
     /// The load machine's rotor-frame current in A.
     pub fn pmsm_current_dq_a(&self) -> Vector2<f64> {
-        Vector2::new(self.x[idx::I_PMSM_D], self.x[idx::I_PMSM_Q])
+        self.x.i_pmsm_dq_a()
     }
 
     /// The load machine controller's last decision (references and filtered speeds).
@@ -292,9 +285,9 @@ impl<M: FluxModel> Plant<M> {
         let i_ab = out.rsm_rotation.transform_vector(&out.i_rsm_dq_a);
         let reading = self.sensors.read(
             &abc_from_alpha_beta(&i_ab),
-            self.x[idx::THETA_M],
-            self.x[idx::OMEGA_M],
-            self.x[idx::U_DC],
+            self.x.theta_m_rad(),
+            self.x.omega_m_rad_s(),
+            self.x.u_dc_v(),
         );
         Measurement {
             seq: self.k,
@@ -313,15 +306,15 @@ impl<M: FluxModel> Plant<M> {
             seq: self.k,
             t_s: self.time_s(),
             i_dq_a: [out.i_rsm_dq_a.x, out.i_rsm_dq_a.y],
-            psi_dq_wb: [self.x[idx::PSI_D], self.x[idx::PSI_Q]],
+            psi_dq_wb: self.x.psi_dq_wb().into(),
             torque_rsm_nm: out.torque_rsm_nm,
             torque_load_nm: match self.params.shaft_mode {
                 ShaftMode::LoadMachine => out.torque_pmsm_nm,
                 ShaftMode::SpeedSource => 0.0,
             },
-            omega_m_rad_s: self.x[idx::OMEGA_M],
-            theta_m_rad: wrap_angle_rad(self.x[idx::THETA_M]),
-            u_dc_v: self.x[idx::U_DC],
+            omega_m_rad_s: self.x.omega_m_rad_s(),
+            theta_m_rad: wrap_angle_rad(self.x.theta_m_rad()),
+            u_dc_v: self.x.u_dc_v(),
             u_applied_dq_v: [self.u_applied_dq_v.x, self.u_applied_dq_v.y],
         }
     }
@@ -409,7 +402,7 @@ impl<M: FluxModel> Plant<M> {
             return;
         }
         let i = self.pmsm_current_dq_a();
-        let u_dc = self.x[idx::U_DC];
+        let u_dc = self.x.u_dc_v();
         // The shaft torque sensor reads the RSM air-gap torque (the sensor's share of the
         // inertia neglected); only the torque feed-forward uses it.
         let torque_measured_nm = if self.pmsm.torque_feedforward() {
@@ -419,21 +412,14 @@ impl<M: FluxModel> Plant<M> {
         };
         self.pmsm_command = self.pmsm.update(
             &i,
-            self.x[idx::THETA_M],
-            self.x[idx::OMEGA_M],
+            self.x.theta_m_rad(),
+            self.x.omega_m_rad_s(),
             speed_ref_rad_s,
             u_dc,
             torque_measured_nm,
         );
-        let svm = svm_from_alpha_beta(&self.pmsm_command.u_alpha_beta_v, u_dc);
-        let next = alpha_beta_mean_from_duty(&svm.duty_abc, 1.0);
-        self.pmsm_applied_ab_per_v = if self.pmsm_prime {
-            self.pmsm_prime = false;
-            next
-        } else {
-            self.pmsm_next_ab_per_v
-        };
-        self.pmsm_next_ab_per_v = next;
+        self.pmsm_inverter
+            .command(&self.pmsm_command.u_alpha_beta_v, u_dc);
     }
 
     /// Closes period `k` at its end: the period-average applied voltage, the next period,
@@ -441,14 +427,12 @@ impl<M: FluxModel> Plant<M> {
     /// there) and the outputs at it (for the measurement, the truth and the next period's
     /// torque feed-forward).
     fn end_period(&mut self) {
-        let u_int = Vector2::new(self.x[idx::U_D_INTEGRAL], self.x[idx::U_Q_INTEGRAL]);
-        self.u_applied_dq_v = u_int / self.period_s;
-        self.x[idx::U_D_INTEGRAL] = 0.0;
-        self.x[idx::U_Q_INTEGRAL] = 0.0;
+        self.u_applied_dq_v = self.x.u_integral_dq_v_s() / self.period_s;
+        self.x.reset_u_integral();
         self.k += 1;
         self.offset_s = 0.0;
         self.period_started = false;
-        self.model.rebase_angles(self.x[idx::THETA_M]);
+        self.model.rebase_angles(self.x.theta_m_rad());
         self.outputs_now = Some(self.model.outputs_peek(&dynamic(&self.x)));
     }
 
@@ -462,7 +446,7 @@ impl<M: FluxModel> Plant<M> {
     fn drive(&self, rsm: RsmSource, speed_ref_rad_s: f64) -> Drive {
         Drive {
             rsm,
-            pmsm_leg_ab_per_v: self.pmsm_applied_ab_per_v,
+            pmsm_leg_ab_per_v: self.pmsm_inverter.applied_ab_per_v(),
             shaft: match self.params.shaft_mode {
                 ShaftMode::LoadMachine => ShaftDrive::Free,
                 ShaftMode::SpeedSource => ShaftDrive::Held(speed_ref_rad_s),
@@ -486,13 +470,13 @@ impl<M: FluxModel> Plant<M> {
             Some(observe) => {
                 self.model
                     .advance(&mut self.x, duration_s, drive, &mut |model, t, state| {
-                        let psi = Vector2::new(state[idx::PSI_D], state[idx::PSI_Q]);
+                        let psi = state.psi_dq_wb();
                         (*observe)(&InternalSample {
                             t_s: t0 + t,
                             psi_dq_wb: psi,
                             i_dq_a: model.rsm_current_peek_a(&psi),
-                            omega_m_rad_s: state[idx::OMEGA_M],
-                            u_dc_v: state[idx::U_DC],
+                            omega_m_rad_s: state.omega_m_rad_s(),
+                            u_dc_v: state.u_dc_v(),
                             energy: model.meters.as_ref().map(energy_of),
                         });
                     })
@@ -508,44 +492,10 @@ impl<M: FluxModel> Plant<M> {
         observer: &mut Option<&mut dyn FnMut(&InternalSample)>,
     ) {
         let period = self.period_s;
-        let segments = segments_from_duty(duty);
-        // The nominal edges: at each segment boundary, the legs whose level changes.
-        let mut edges: [Edge; 6] = [(period, 0, false); 6];
-        let mut edge_count = 0;
-        let mut t_boundary = 0.0;
-        for pair in segments.windows(2) {
-            t_boundary += pair[0].duration_ratio * period;
-            for leg in 0..3 {
-                if pair[0].state[leg] != pair[1].state[leg]
-                    && let Some(slot) = edges.get_mut(edge_count)
-                {
-                    *slot = (t_boundary.min(period), leg, pair[1].state[leg]);
-                    edge_count += 1;
-                }
-            }
-        }
-        let dead_time = self.params.dead_time_s;
-        // Leg levels at the current offset (edges before it are taken as nominal).
-        let mut legs = segments[0].state;
-        let mut next_edge = 0;
-        while next_edge < edge_count && edges[next_edge].0 <= self.offset_s {
-            let (_, leg, level) = edges[next_edge];
-            legs[leg] = level;
-            next_edge += 1;
-        }
-        // Edges delayed by the dead time, at most one per leg.
-        let mut delayed: [Option<(f64, bool)>; 3] = [None; 3];
+        let mut edges = EdgeScheduler::new(duty, period, self.params.dead_time_s, self.offset_s);
         loop {
-            let t_nominal = if next_edge < edge_count {
-                edges[next_edge].0
-            } else {
-                period
-            };
-            let t_delayed = delayed
-                .iter()
-                .flatten()
-                .fold(period, |t, &(time, _)| t.min(time));
-            let t_next = t_nominal.min(t_delayed).min(period);
+            let t_next = edges.next_time_s();
+            let legs = edges.legs();
             let leg_ab = alpha_beta_mean_from_duty(
                 &Vector3::from_fn(|r, _| if legs[r] { 1.0 } else { 0.0 }),
                 1.0,
@@ -556,30 +506,7 @@ impl<M: FluxModel> Plant<M> {
             if t_next >= period {
                 break;
             }
-            for (leg, pending) in delayed.iter_mut().enumerate() {
-                if let Some((time, level)) = *pending
-                    && time <= t_next
-                {
-                    legs[leg] = level;
-                    *pending = None;
-                }
-            }
-            while next_edge < edge_count && edges[next_edge].0 <= t_next {
-                let (time, leg, level) = edges[next_edge];
-                next_edge += 1;
-                // A pulse shorter than the dead time is swallowed: a still pending edge of
-                // this leg is superseded by the new one.
-                delayed[leg] = None;
-                let delay = dead_time > 0.0 && {
-                    let i_phase = self.phase_currents_a()[leg];
-                    if level { i_phase > 0.0 } else { i_phase < 0.0 }
-                };
-                if delay {
-                    delayed[leg] = Some(((time + dead_time).min(period), level));
-                } else {
-                    legs[leg] = level;
-                }
-            }
+            edges.cross(t_next, || self.phase_currents_a());
         }
     }
 

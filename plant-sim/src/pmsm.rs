@@ -46,7 +46,9 @@
 //! DC link). The shaft then coasts.
 
 use nalgebra::Vector2;
-use rsm_inverter::{alpha_beta_from_dq, project_onto_disk};
+use rsm_inverter::{
+    alpha_beta_from_dq, alpha_beta_mean_from_duty, project_onto_disk, svm_from_alpha_beta,
+};
 
 use rsm_config::LoadMachineConfig;
 
@@ -94,6 +96,52 @@ impl PmsmParams {
     #[inline]
     pub fn torque_constant_nm_per_a(&self) -> f64 {
         1.5 * self.pole_pairs * self.pm_flux_wb
+    }
+}
+
+/// The load machine's average inverter with the one period of delay of its commands
+/// (eq. 11, as on the RSM side): the voltage reference computed at the sampling instant
+/// `t_k` is applied over period `k+1`. Primed (the at-speed start), the first command is
+/// applied at once, over period 0, so the machine holds the speed from the start.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct DelayedInverter {
+    /// `Clarke(d)` (per volt of DC link) applied over the current period.
+    applied_ab_per_v: Vector2<f64>,
+    /// `Clarke(d)` of the last command, applied over the next period.
+    next_ab_per_v: Vector2<f64>,
+    /// Whether the next command is applied at once.
+    prime: bool,
+}
+
+impl DelayedInverter {
+    /// An inverter applying the zero vector; `prime`: the first command is applied at once.
+    pub fn new(prime: bool) -> Self {
+        Self {
+            applied_ab_per_v: Vector2::zeros(),
+            next_ab_per_v: Vector2::zeros(),
+            prime,
+        }
+    }
+
+    /// At a sampling instant: the stator-frame voltage reference `u_alpha_beta_v` of the
+    /// controller at the DC-link voltage `u_dc_v` (SVM, period-average leg vector) becomes
+    /// the next period's, the previous one the applied one (this one, when primed).
+    #[inline]
+    pub fn command(&mut self, u_alpha_beta_v: &Vector2<f64>, u_dc_v: f64) {
+        let svm = svm_from_alpha_beta(u_alpha_beta_v, u_dc_v);
+        let next = alpha_beta_mean_from_duty(&svm.duty_abc, 1.0);
+        self.applied_ab_per_v = if self.prime {
+            self.prime = false;
+            next
+        } else {
+            self.next_ab_per_v
+        };
+        self.next_ab_per_v = next;
+    }
+
+    /// `Clarke(d)` (per volt of DC link) applied over the current period.
+    pub fn applied_ab_per_v(&self) -> Vector2<f64> {
+        self.applied_ab_per_v
     }
 }
 

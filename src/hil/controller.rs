@@ -18,7 +18,9 @@ use rsm_ipc::{
 
 use serde::{Deserialize, Serialize};
 
-use crate::hil::setup::{IpcError, ProcessSetup, Role, SetupError, report_warnings};
+use crate::hil::setup::{
+    IpcError, ProcessSetup, Role, SetupError, from_ipc_errors, report_warnings,
+};
 
 /// Slice of a wait between signal and plant-liveness checks, in ns.
 const WAIT_SLICE_NS: u64 = 10_000_000;
@@ -64,6 +66,8 @@ pub enum ControllerProcessError {
     Ipc(#[from] IpcError),
 }
 
+from_ipc_errors!(ControllerProcessError);
+
 struct Ports {
     measurements: Waiter<Measurement>,
     setpoints: Subscriber<Setpoint>,
@@ -81,22 +85,18 @@ pub fn run_controller(
     let node = IpcNode::new(
         Role::Controller.name(),
         ServiceNames::new(setup.run_id.clone()),
-    )
-    .map_err(IpcError::from)?;
+    )?;
     let strategy = setup.wait_strategy();
     let ports = Ports {
-        measurements: Waiter::new(&node, strategy).map_err(IpcError::from)?,
-        setpoints: node
-            .subscriber(SubscriberRole::RealTime)
-            .map_err(IpcError::from)?,
-        actuations: node.publisher().map_err(IpcError::from)?,
-        states: node.publisher().map_err(IpcError::from)?,
+        measurements: Waiter::new(&node, strategy)?,
+        setpoints: node.subscriber(SubscriberRole::RealTime)?,
+        actuations: node.publisher()?,
+        states: node.publisher()?,
         wake: Wake::new(
             &node,
             EventDirection::ControllerToPlant,
             setup.plant_wait_strategy(),
-        )
-        .map_err(IpcError::from)?,
+        )?,
     };
     let warnings = setup.apply_realtime(Role::Controller)?;
     report_warnings(Role::Controller, &warnings);

@@ -42,7 +42,7 @@ use rsm_recordings::schema::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::hil::setup::{IpcError, ProcessSetup, SetupError};
+use crate::hil::setup::{IpcError, ProcessSetup, SetupError, from_ipc_errors};
 use crate::hil::streams::{
     RunSample, SampleSink, Sequenced, StreamVisitor, Subscriptions, for_each_stream,
 };
@@ -91,6 +91,8 @@ pub enum LiveError {
     #[error("--live-decimate must be at least 1")]
     Decimate,
 }
+
+from_ipc_errors!(LiveError);
 
 /// What the live view did (printed on stderr at the end, after [`LIVE_REPORT_PREFIX`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -266,10 +268,8 @@ pub fn run_live(
     decimate: u64,
     on_ready: impl FnOnce(SocketAddr),
 ) -> Result<LiveReport, LiveError> {
-    let node =
-        IpcNode::new(LIVE_NAME, ServiceNames::new(setup.run_id.clone())).map_err(IpcError::from)?;
-    let inputs = Subscriptions::new(&node, SubscriberRole::Recorder, &Stream::ALL)
-        .map_err(IpcError::from)?;
+    let node = IpcNode::new(LIVE_NAME, ServiceNames::new(setup.run_id.clone()))?;
+    let inputs = Subscriptions::new(&node, SubscriberRole::Recorder, &Stream::ALL)?;
     // Normal scheduling, no locked memory; the affinity before the server's threads exist,
     // so they inherit it.
     let options = rsm_ipc::realtime::RealtimeOptions {
@@ -286,9 +286,7 @@ pub fn run_live(
     let mut live = LiveServer::start(address, decimate)?;
     on_ready(live.address());
 
-    inputs
-        .drain_until_done(&node, &mut live, |_| {})
-        .map_err(IpcError::from)?;
+    inputs.drain_until_done(&node, &mut live, |_| {})?;
     Ok(live.stop())
 }
 

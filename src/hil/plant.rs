@@ -46,7 +46,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::hil::liveness::{ProcessWatch, WatchError};
 use crate::hil::monitor::{Apply, DeadlineMonitor, Received, SafeStateCause};
-use crate::hil::setup::{IpcError, ProcessSetup, Role, SetupError, report_warnings};
+use crate::hil::setup::{
+    IpcError, ProcessSetup, Role, SetupError, from_ipc_errors, report_warnings,
+};
 use crate::simulation::{cycle_count, setpoint_at, zero_actuation};
 
 /// How long the plant waits for the controller and the recorder to connect.
@@ -174,6 +176,8 @@ pub enum PlantProcessError {
         torque_load_nm: f64,
     },
 }
+
+from_ipc_errors!(PlantProcessError);
 
 /// Why the plant entered the safe state.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -311,17 +315,15 @@ impl IpcLink {
         node_name: &str,
         with_truth: bool,
     ) -> Result<Self, PlantProcessError> {
-        let node = IpcNode::new(node_name, ServiceNames::new(setup.run_id.clone()))
-            .map_err(IpcError::from)?;
+        let node = IpcNode::new(node_name, ServiceNames::new(setup.run_id.clone()))?;
         let strategy = setup.plant_wait_strategy();
         Ok(Self {
-            setpoints: node.publisher().map_err(IpcError::from)?,
-            measurements: node.publisher().map_err(IpcError::from)?,
-            truths: node.publisher().map_err(IpcError::from)?,
-            timings: node.publisher().map_err(IpcError::from)?,
-            wake: Wake::new(&node, EventDirection::PlantToController, strategy)
-                .map_err(IpcError::from)?,
-            actuations: Waiter::<Actuation>::new(&node, strategy).map_err(IpcError::from)?,
+            setpoints: node.publisher()?,
+            measurements: node.publisher()?,
+            truths: node.publisher()?,
+            timings: node.publisher()?,
+            wake: Wake::new(&node, EventDirection::PlantToController, strategy)?,
+            actuations: Waiter::<Actuation>::new(&node, strategy)?,
             watch: options.controller_pid.map(ProcessWatch::new).transpose()?,
             controller_pid: options.controller_pid,
             expect_subscribers: options.expect_subscribers,
@@ -329,8 +331,7 @@ impl IpcLink {
             recorder: (setup.config.run.mode == RunMode::Lockstep
                 && options.expect_subscribers >= 2)
                 .then(|| RecorderProgress::open(node.names()))
-                .transpose()
-                .map_err(IpcError::from)?,
+                .transpose()?,
             node,
         })
     }
@@ -395,24 +396,22 @@ impl PlantLink for IpcLink {
         truth: &PlantTruth,
         measurement: &Measurement,
     ) -> Result<(), PlantProcessError> {
-        self.setpoints.publish(setpoint).map_err(IpcError::from)?;
+        self.setpoints.publish(setpoint)?;
         if self.with_truth {
-            self.truths.publish(truth).map_err(IpcError::from)?;
+            self.truths.publish(truth)?;
         }
-        self.measurements
-            .publish(measurement)
-            .map_err(IpcError::from)?;
-        self.wake.wake().map_err(IpcError::from)?;
+        self.measurements.publish(measurement)?;
+        self.wake.wake()?;
         Ok(())
     }
 
     fn publish_timing(&mut self, timing: &CycleTiming) -> Result<(), PlantProcessError> {
-        self.timings.publish(timing).map_err(IpcError::from)?;
+        self.timings.publish(timing)?;
         Ok(())
     }
 
     fn publish_truth(&mut self, truth: &PlantTruth) -> Result<(), PlantProcessError> {
-        self.truths.publish(truth).map_err(IpcError::from)?;
+        self.truths.publish(truth)?;
         Ok(())
     }
 

@@ -36,7 +36,9 @@ use rsm_recordings::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::hil::setup::{IpcError, ProcessSetup, Role, SetupError, report_warnings};
+use crate::hil::setup::{
+    IpcError, ProcessSetup, Role, SetupError, from_ipc_errors, report_warnings,
+};
 pub use crate::hil::streams::Sequenced;
 use crate::hil::streams::{RunSample, SampleSink, Subscriptions};
 
@@ -172,6 +174,8 @@ pub enum RecorderError {
         source: std::io::Error,
     },
 }
+
+from_ipc_errors!(RecorderError);
 
 /// A recording that failed during the run.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -522,10 +526,8 @@ pub fn run_recorder_with_progress(
     let node = IpcNode::new(
         Role::Recorder.name(),
         ServiceNames::new(setup.run_id.clone()),
-    )
-    .map_err(IpcError::from)?;
-    let inputs = Subscriptions::new(&node, SubscriberRole::Recorder, &Stream::ALL)
-        .map_err(IpcError::from)?;
+    )?;
+    let inputs = Subscriptions::new(&node, SubscriberRole::Recorder, &Stream::ALL)?;
     let recording = match output {
         Some(path) => {
             // A file-size limit (RLIMIT_FSIZE) kills a process that exceeds it with SIGXFSZ
@@ -543,8 +545,7 @@ pub fn run_recorder_with_progress(
     // Lockstep: the plant waits for the recorder by this progress (lossless lockstep).
     let lockstep_progress = (setup.config.run.mode == rsm_config::RunMode::Lockstep)
         .then(|| rsm_ipc::progress::RecorderProgress::open(node.names()))
-        .transpose()
-        .map_err(IpcError::from)?;
+        .transpose()?;
     let warnings = setup.apply_realtime(Role::Recorder)?;
     report_warnings(Role::Recorder, &warnings);
     on_ready();
@@ -553,27 +554,25 @@ pub fn run_recorder_with_progress(
     let mut sinks = (recording, RunStats::new());
     let mut last_flush = Instant::now();
     let mut last_progress = Instant::now();
-    inputs
-        .drain_until_done(&node, &mut sinks, |(recording, stats)| {
-            if let Some(progress) = &lockstep_progress {
-                // Every stream is drained up to the cycles closed so far (the timings are
-                // drained last in a pass).
-                progress.publish(stats.progress().cycles);
+    inputs.drain_until_done(&node, &mut sinks, |(recording, stats)| {
+        if let Some(progress) = &lockstep_progress {
+            // Every stream is drained up to the cycles closed so far (the timings are
+            // drained last in a pass).
+            progress.publish(stats.progress().cycles);
+        }
+        if let Some(interval) = progress_interval
+            && last_progress.elapsed() >= interval
+        {
+            on_progress(&stats.progress());
+            last_progress = Instant::now();
+        }
+        if last_flush.elapsed() > FLUSH_INTERVAL {
+            if let Some(r) = recording.as_mut() {
+                r.flush();
             }
-            if let Some(interval) = progress_interval
-                && last_progress.elapsed() >= interval
-            {
-                on_progress(&stats.progress());
-                last_progress = Instant::now();
-            }
-            if last_flush.elapsed() > FLUSH_INTERVAL {
-                if let Some(r) = recording.as_mut() {
-                    r.flush();
-                }
-                last_flush = Instant::now();
-            }
-        })
-        .map_err(IpcError::from)?;
+            last_flush = Instant::now();
+        }
+    })?;
     let (recording, stats) = sinks;
     let failure = recording.and_then(|r| r.finish().err());
     let mut summary = stats.finish();

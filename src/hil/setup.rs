@@ -224,6 +224,38 @@ pub enum IpcError {
     Notify(#[from] rsm_ipc::services::NotifyError),
 }
 
+/// Lets `?` turn every error of an iceoryx2 operation (each type [`IpcError`] wraps)
+/// into `$target`, through its `From<IpcError>`: the process errors take the `rsm_ipc`
+/// errors directly, with a plain `?`.
+macro_rules! from_ipc_errors {
+    ($target:ty) => {
+        $crate::hil::setup::from_ipc_errors!(
+            @each $target,
+            rsm_ipc::services::NodeCreateError,
+            rsm_ipc::services::PublisherCreateError,
+            rsm_ipc::services::SubscriberCreateError,
+            rsm_ipc::wait::WaiterCreateError,
+            rsm_ipc::doorbell::DoorbellError,
+            rsm_ipc::wait::WakeCreateError,
+            rsm_ipc::services::EventPortCreateError,
+            rsm_ipc::services::PublishError,
+            rsm_ipc::services::ReceiveError,
+            rsm_ipc::wait::WaitError,
+            rsm_ipc::services::NotifyError,
+        );
+    };
+    (@each $target:ty, $($source:ty,)*) => {
+        $(
+            impl From<$source> for $target {
+                fn from(e: $source) -> Self {
+                    Self::from($crate::hil::setup::IpcError::from(e))
+                }
+            }
+        )*
+    };
+}
+pub(crate) use from_ipc_errors;
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -256,5 +288,39 @@ mod tests {
         };
         assert!(placed_cpus(&none, Role::Plant, Some(&allowed)).is_empty());
         assert!(placed_cpus(&none, Role::Recorder, Some(&allowed)).is_empty());
+    }
+
+    /// A process error takes an `rsm_ipc` error with a plain `?` and prints its message
+    /// unchanged (no extra prefix from the wrapping).
+    #[test]
+    fn process_errors_take_ipc_errors_with_their_message() {
+        fn doorbell_error() -> rsm_ipc::doorbell::DoorbellError {
+            rsm_ipc::doorbell::DoorbellError::Open {
+                path: "/dev/shm/rsm_doorbell".into(),
+                source: std::io::Error::from(std::io::ErrorKind::PermissionDenied),
+            }
+        }
+        fn via_question_mark<E: From<rsm_ipc::doorbell::DoorbellError>>() -> Result<(), E> {
+            Err(doorbell_error())?
+        }
+        fn message<E: From<rsm_ipc::doorbell::DoorbellError> + std::fmt::Display>() -> String {
+            via_question_mark::<E>()
+                .err()
+                .map(|e| e.to_string())
+                .unwrap_or_default()
+        }
+        let expected = doorbell_error().to_string();
+        assert!(expected.contains("/dev/shm/rsm_doorbell"), "{expected}");
+        assert_eq!(message::<crate::hil::plant::PlantProcessError>(), expected);
+        assert_eq!(
+            message::<crate::hil::controller::ControllerProcessError>(),
+            expected
+        );
+        assert_eq!(message::<crate::hil::recorder::RecorderError>(), expected);
+        assert_eq!(message::<crate::hil::live::LiveError>(), expected);
+        assert_eq!(
+            message::<crate::replay::republish::RepublishError>(),
+            expected
+        );
     }
 }

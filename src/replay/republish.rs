@@ -35,11 +35,6 @@ use std::time::Duration;
 
 use rsm_ipc::clock::sleep_until_ns;
 use rsm_ipc::names::EventDirection;
-use rsm_ipc::services::{
-    NodeCreateError, NotifyError, PublishError, PublisherCreateError, ReceiveError,
-    SubscriberCreateError,
-};
-use rsm_ipc::wait::WakeCreateError;
 use rsm_ipc::{
     Actuation, IpcNode, Measurement, Publisher, RunId, ServiceNames, Setpoint, Stream, Subscriber,
     SubscriberRole, Wake, monotonic_now_ns,
@@ -49,6 +44,7 @@ use rsm_recordings::{RecordingInfo, RecordingWriter, WriterOptions, WrittenCount
 
 use super::input::{LoadedRecording, RecordingInputError};
 use crate::hil::recorder::{RecordingFailure, RecordingFile};
+use crate::hil::setup::{IpcError, from_ipc_errors};
 use crate::hil::streams::Subscriptions;
 
 /// How fast the samples are republished.
@@ -111,27 +107,10 @@ pub enum RepublishError {
     /// The recording lacks what a republish needs.
     #[error(transparent)]
     Input(#[from] RecordingInputError),
-    /// The node could not be created.
+    /// An iceoryx2 operation failed (the node, a port, the wake-up of the controller,
+    /// publishing, receiving, notifying).
     #[error(transparent)]
-    Node(#[from] NodeCreateError),
-    /// A publisher could not be created.
-    #[error(transparent)]
-    Publisher(#[from] PublisherCreateError),
-    /// A subscriber could not be created.
-    #[error(transparent)]
-    Subscriber(#[from] SubscriberCreateError),
-    /// The wake-up of the controller (event notifier and doorbell) could not be created.
-    #[error(transparent)]
-    Wake(#[from] WakeCreateError),
-    /// Publishing failed.
-    #[error(transparent)]
-    Publish(#[from] PublishError),
-    /// Receiving failed.
-    #[error(transparent)]
-    Receive(#[from] ReceiveError),
-    /// Notifying failed.
-    #[error(transparent)]
-    Notify(#[from] NotifyError),
+    Ipc(#[from] IpcError),
     /// No controller connected in time.
     #[error(
         "no controller connected to run id {run_id} within {timeout_s} s (a controller \
@@ -153,6 +132,8 @@ pub enum RepublishError {
     #[error("the recorder thread of the republish failed: {0}")]
     RecorderThread(String),
 }
+
+from_ipc_errors!(RepublishError);
 
 /// What a republish did.
 #[derive(Debug, Clone, PartialEq)]

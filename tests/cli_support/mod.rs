@@ -25,3 +25,15 @@ pub fn json_of(output: &Output) -> Result<Value, Box<dyn std::error::Error>> {
     );
     Ok(serde_json::from_slice(&output.stdout)?)
 }
+
+/// The keys of an object, sorted.
+pub fn keys(value: &Value) -> Vec<String> {
+    let mut keys: Vec<String> = value
+        .as_object()
+        .expect("JSON object")
+        .keys()
+        .cloned()
+        .collect();
+    keys.sort();
+    keys
+}

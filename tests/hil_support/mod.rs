@@ -14,10 +14,7 @@ pub fn default_config() -> PathBuf {
 
 /// A fresh scratch directory for test `name` (unique per process and test).
 pub fn scratch_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rsm-hil-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("scratch directory");
-    dir
+    rsm_test_support::scratch_dir(&format!("rsm-hil-test-{name}"))
 }
 
 /// Writes a scenario file: `steps` (N m) of `segment_s` each at 157 rad/s.

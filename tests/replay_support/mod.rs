@@ -87,10 +87,7 @@ pub fn write_relocatable_recording(path: &Path, config: &Config, records: &[Cycl
 
 /// A fresh directory for one test.
 pub fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rsm-hil-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    dir
+    rsm_test_support::scratch_dir(&format!("rsm-hil-{name}"))
 }
 
 /// A short NMPC lockstep recording (`cycles` cycles of paper-157 with 10 ms segments) at

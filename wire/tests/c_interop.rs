@@ -22,6 +22,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use common::{encode, golden_frames, reseal};
+use rsm_test_support::SplitMix64;
 use rsm_wire::{
     Act, Frame, Header, Hello, HelloAck, Kind, MAX_FRAME_LEN, Meas, MissPolicy, Payload, Received,
     Rx, RxTracker, Timestamps, WireError, bye_reason, decode, hello_options,
@@ -216,101 +217,86 @@ fn c_encodes_every_kind_as_rust_does() -> TestResult {
     Ok(())
 }
 
-/// A tiny deterministic generator (splitmix64) for the random frames.
-struct SplitMix(u64);
-impl SplitMix {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn f(&mut self) -> f64 {
-        f64::from_bits(self.next())
-    }
-}
-
-fn random_frame(g: &mut SplitMix, i: usize) -> Frame {
+fn random_frame(g: &mut SplitMix64, i: usize) -> Frame {
     let header = Header {
-        session_id: g.next(),
-        period: g.next(),
-        send_ns: g.next(),
+        session_id: g.next_u64(),
+        period: g.next_u64(),
+        send_ns: g.next_u64(),
     };
     let payload = match i % 6 {
         0 => Payload::Hello(Hello {
-            period_ns: g.next(),
-            max_consecutive_misses: g.next() as u32,
-            watchdog_periods: g.next() as u32,
-            miss_policy: if g.next() & 1 == 0 {
+            period_ns: g.next_u64(),
+            max_consecutive_misses: g.next_u64() as u32,
+            watchdog_periods: g.next_u64() as u32,
+            miss_policy: if g.next_u64() & 1 == 0 {
                 MissPolicy::Hold
             } else {
                 MissPolicy::Zero
             },
-            options: g.next() as u32,
+            options: g.next_u64() as u32,
         }),
         1 => {
             let mut name = [0_u8; 32];
             for b in &mut name {
-                *b = g.next() as u8;
+                *b = g.next_u64() as u8;
             }
             Payload::HelloAck(HelloAck {
-                period_ns: g.next(),
-                capabilities: g.next(),
-                host_nonce: g.next(),
-                max_consecutive_misses: g.next() as u32,
-                watchdog_periods: g.next() as u32,
+                period_ns: g.next_u64(),
+                capabilities: g.next_u64(),
+                host_nonce: g.next_u64(),
+                max_consecutive_misses: g.next_u64() as u32,
+                watchdog_periods: g.next_u64() as u32,
                 miss_policy: MissPolicy::Zero,
-                options: g.next() as u32,
+                options: g.next_u64() as u32,
                 board_name: name,
             })
         }
         2 => Payload::Meas(Meas {
-            t_sample_ns: g.next(),
-            i_abc_a: [g.f(), g.f(), g.f()],
-            theta_m_rad: g.f(),
-            omega_m_rad_s: g.f(),
-            u_dc_v: g.f(),
-            board_status: g.next(),
-            applied_period: g.next(),
-            update_ns: g.next(),
-            last_act_period: g.next(),
-            last_act_rx_ns: g.next(),
-            acts_late: g.next() as u32,
-            acts_missing: g.next() as u32,
-            consecutive_misses: g.next() as u32,
-            frames_bad: g.next() as u32,
-            truth: (g.next() & 1 == 0).then(|| rsm_wire::Truth {
-                t_s: g.f(),
-                i_dq_a: [g.f(), g.f()],
-                psi_dq_wb: [g.f(), g.f()],
-                torque_rsm_nm: g.f(),
-                torque_load_nm: g.f(),
-                omega_m_rad_s: g.f(),
-                theta_m_rad: g.f(),
-                u_dc_v: g.f(),
-                u_applied_dq_v: [g.f(), g.f()],
+            t_sample_ns: g.next_u64(),
+            i_abc_a: [g.any_f64(), g.any_f64(), g.any_f64()],
+            theta_m_rad: g.any_f64(),
+            omega_m_rad_s: g.any_f64(),
+            u_dc_v: g.any_f64(),
+            board_status: g.next_u64(),
+            applied_period: g.next_u64(),
+            update_ns: g.next_u64(),
+            last_act_period: g.next_u64(),
+            last_act_rx_ns: g.next_u64(),
+            acts_late: g.next_u64() as u32,
+            acts_missing: g.next_u64() as u32,
+            consecutive_misses: g.next_u64() as u32,
+            frames_bad: g.next_u64() as u32,
+            truth: (g.next_u64() & 1 == 0).then(|| rsm_wire::Truth {
+                t_s: g.any_f64(),
+                i_dq_a: [g.any_f64(), g.any_f64()],
+                psi_dq_wb: [g.any_f64(), g.any_f64()],
+                torque_rsm_nm: g.any_f64(),
+                torque_load_nm: g.any_f64(),
+                omega_m_rad_s: g.any_f64(),
+                theta_m_rad: g.any_f64(),
+                u_dc_v: g.any_f64(),
+                u_applied_dq_v: [g.any_f64(), g.any_f64()],
             }),
         }),
         3 => Payload::Act(Act {
-            duty_abc: [g.f(), g.f(), g.f()],
-            u_alpha_beta_v: [g.f(), g.f()],
-            speed_ref_rad_s: g.f(),
-            torque_ref_nm: g.f(),
-            controller_status: g.next(),
-            meas_send_ns: g.next(),
-            host_rx_ns: g.next(),
+            duty_abc: [g.any_f64(), g.any_f64(), g.any_f64()],
+            u_alpha_beta_v: [g.any_f64(), g.any_f64()],
+            speed_ref_rad_s: g.any_f64(),
+            torque_ref_nm: g.any_f64(),
+            controller_status: g.next_u64(),
+            meas_send_ns: g.next_u64(),
+            host_rx_ns: g.next_u64(),
         }),
         4 => Payload::Status(rsm_wire::Status {
-            reason: g.next() as u32,
-            detail: g.next() as u32,
-            board_status: g.next(),
-            last_act_period: g.next(),
-            last_act_rx_ns: g.next(),
+            reason: g.next_u64() as u32,
+            detail: g.next_u64() as u32,
+            board_status: g.next_u64(),
+            last_act_period: g.next_u64(),
+            last_act_rx_ns: g.next_u64(),
         }),
         _ => Payload::Bye(rsm_wire::Bye {
-            reason: g.next() as u32,
-            detail: g.next() as u32,
+            reason: g.next_u64() as u32,
+            detail: g.next_u64() as u32,
         }),
     };
     Frame { header, payload }
@@ -365,7 +351,7 @@ fn c_decodes_rust_frames_and_malformed_input_alike() -> TestResult {
         return Ok(());
     };
     let mut frames = golden_frames();
-    let mut g = SplitMix(0x5EED);
+    let mut g = SplitMix64::new(0x5EED);
     frames.extend((0..300).map(|i| random_frame(&mut g, i)));
     let bad = malformed();
     let mut input = Vec::new();

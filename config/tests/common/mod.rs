@@ -3,6 +3,7 @@
 // Each test binary uses a different subset of these helpers.
 #![allow(dead_code)]
 
+use std::ops::Deref;
 use std::path::{Path, PathBuf};
 
 /// The repository's `config/` directory.
@@ -10,19 +11,23 @@ pub fn config_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
 }
 
-/// A fresh directory under the system temp dir, removed on drop.
-pub struct TestDir {
-    pub path: PathBuf,
+/// A fresh directory under the system temp dir, removed on drop (the shared
+/// [`rsm_test_support::TestDir`], named `rsm-config-<name>-<process id>`).
+pub struct TestDir(rsm_test_support::TestDir);
+
+impl Deref for TestDir {
+    type Target = rsm_test_support::TestDir;
+    fn deref(&self) -> &Self::Target {
+        &self.0
+    }
 }
 
 impl TestDir {
     /// A new empty directory named after `name` and the process id.
     pub fn new(name: &str) -> Self {
-        let path = std::env::temp_dir().join(format!("rsm-config-{name}-{}", std::process::id()));
-        // A leftover of an earlier run of the same process id is stale.
-        let _ = std::fs::remove_dir_all(&path);
-        std::fs::create_dir_all(&path).expect("create test directory");
-        Self { path }
+        Self(rsm_test_support::TestDir::new(&format!(
+            "rsm-config-{name}"
+        )))
     }
 
     /// A new directory with the files `config/default.toml` points to: the machine data,
@@ -45,19 +50,6 @@ impl TestDir {
             .expect("copy scenario");
         }
         dir
-    }
-
-    /// Writes `text` to `name` in this directory and returns its path.
-    pub fn write(&self, name: &str, text: &str) -> PathBuf {
-        let path = self.path.join(name);
-        std::fs::write(&path, text).expect("write test file");
-        path
-    }
-}
-
-impl Drop for TestDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.path);
     }
 }
 

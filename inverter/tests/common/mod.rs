@@ -6,27 +6,23 @@ use std::f64::consts::PI;
 
 use nalgebra::{Vector2, Vector3};
 use rsm_inverter::{Segment, alpha_beta_from_switch_state};
+use rsm_test_support::SplitMix64;
 
-/// SplitMix64 (Steele, Lea, Flood 2014): deterministic, seedable, good enough for sampling.
-pub struct Rng(u64);
+/// The shared SplitMix64 generator with the sampling helpers of these tests.
+pub struct Rng(SplitMix64);
 
 impl Rng {
     pub fn new(seed: u64) -> Rng {
-        Rng(seed)
+        Rng(SplitMix64::new(seed))
     }
 
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
 
     /// Uniform in `[lo, hi)`.
     pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        let unit = (self.next_u64() >> 11) as f64 / (1_u64 << 53) as f64;
-        lo + (hi - lo) * unit
+        self.0.range(lo, hi)
     }
 
     pub fn angle(&mut self) -> f64 {
