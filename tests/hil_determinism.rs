@@ -109,3 +109,275 @@ fn lockstep_runs_of_the_whole_scenario_are_bit_identical_to_each_other_and_to_si
     assert!(actuations.iter().any(|a| a[1] != actuations[0][1]));
     assert!(run.records.iter().any(|r| r.truth.torque_rsm_nm < -50.0));
 }
+
+/// The plant-side cycle in one process (`rsm_hil::hil::cycle`), without processes or
+/// transport: the emulator side over a link that calls the controller directly.
+mod plant_side_cycle {
+    use rsm_config::{Config, RunMode};
+    use rsm_controller::{Controller, CurrentController, build_controller};
+    use rsm_hil::hil::cycle::{EmulatorSide, Pacing, run_cycle};
+    use rsm_hil::hil::monitor::{Received, SafeStateCause};
+    use rsm_hil::hil::plant::{PlantLink, PlantProcessError, SafeStateReason};
+    use rsm_hil::hil::setup::ProcessSetup;
+    use rsm_hil::simulation::Simulation;
+    use rsm_ipc::{
+        Actuation, CycleTiming, Measurement, PlantTruth, RunId, Setpoint, cycle_flags,
+        monotonic_now_ns,
+    };
+    use rsm_machine::fem::MachineData;
+    use rsm_plant::Plant;
+
+    /// Cycles of each run: 0.1 s at 4 kHz, past the first torque step.
+    const CYCLES: u64 = 400;
+
+    /// A link whose "controller side" is a controller called in place: measurement k is
+    /// answered at once (feedback, then prepare, as the `controller` process does), unless
+    /// `answers` says no; from cycle `foreign_from` on it reports a second actuation
+    /// publisher.
+    struct DirectLink {
+        controller: Controller,
+        answers: fn(u64) -> bool,
+        foreign_from: u64,
+        pending: Option<Actuation>,
+        last_seq: u64,
+        measurements: Vec<Measurement>,
+        actuations: Vec<Actuation>,
+        truths: Vec<PlantTruth>,
+        timings: Vec<CycleTiming>,
+        safe_state_truths: Vec<PlantTruth>,
+    }
+
+    impl DirectLink {
+        fn new(setup: &ProcessSetup, answers: fn(u64) -> bool, foreign_from: u64) -> Self {
+            Self {
+                controller: build_controller(&setup.config, &setup.machine).expect("controller"),
+                answers,
+                foreign_from,
+                pending: None,
+                last_seq: 0,
+                measurements: Vec::new(),
+                actuations: Vec::new(),
+                truths: Vec::new(),
+                timings: Vec::new(),
+                safe_state_truths: Vec::new(),
+            }
+        }
+    }
+
+    impl PlantLink for DirectLink {
+        fn connect(&mut self) -> Result<(), PlantProcessError> {
+            Ok(())
+        }
+
+        fn publish_sample(
+            &mut self,
+            setpoint: &Setpoint,
+            truth: Option<&PlantTruth>,
+            measurement: &Measurement,
+        ) -> Result<(), PlantProcessError> {
+            assert_eq!(
+                setpoint.seq, measurement.seq,
+                "setpoint k with measurement k"
+            );
+            self.last_seq = measurement.seq;
+            self.measurements.push(*measurement);
+            self.truths
+                .push(*truth.expect("the emulator side has a truth"));
+            let (actuation, _) = self.controller.feedback(measurement, setpoint);
+            self.controller.prepare();
+            self.actuations.push(actuation);
+            self.pending = (self.answers)(measurement.seq).then_some(actuation);
+            Ok(())
+        }
+
+        fn publish_timing(&mut self, timing: &CycleTiming) -> Result<(), PlantProcessError> {
+            self.timings.push(*timing);
+            Ok(())
+        }
+
+        fn publish_truth(&mut self, truth: &PlantTruth) -> Result<(), PlantProcessError> {
+            self.safe_state_truths.push(*truth);
+            Ok(())
+        }
+
+        fn wait_actuation(
+            &mut self,
+            seq: u64,
+            deadline_ns: u64,
+        ) -> Result<Option<Received>, PlantProcessError> {
+            match self.pending.take() {
+                Some(actuation) if actuation.seq == seq => Ok(Some(Received {
+                    actuation,
+                    t_act_rx_ns: monotonic_now_ns(),
+                })),
+                _ => {
+                    // Nothing comes: the wait lasts until its deadline, as a real one.
+                    while monotonic_now_ns() < deadline_ns {
+                        std::hint::spin_loop();
+                    }
+                    Ok(None)
+                }
+            }
+        }
+
+        fn termination_requested(&self) -> bool {
+            false
+        }
+
+        fn peer_gone(&self) -> bool {
+            false
+        }
+
+        fn foreign_actuation_publishers(&self) -> Option<usize> {
+            (self.last_seq >= self.foreign_from).then_some(2)
+        }
+
+        fn actuation_publisher_pids(&self) -> Vec<i32> {
+            vec![1, 2]
+        }
+    }
+
+    fn setup(mode: RunMode) -> ProcessSetup {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+        let mut config = Config::load(root.join("config/default.toml")).expect("default config");
+        config.run.mode = mode;
+        let machine =
+            MachineData::load(root.join(&config.machine.data_file)).expect("machine data");
+        let scenario = config.load_scenario().expect("scenario");
+        ProcessSetup {
+            config,
+            machine,
+            scenario,
+            run_id: RunId::unique(),
+        }
+    }
+
+    fn run(
+        setup: &ProcessSetup,
+        link: &mut DirectLink,
+    ) -> Result<rsm_hil::hil::plant::PlantReport, PlantProcessError> {
+        let plant = Plant::new(
+            &setup.config,
+            &setup.machine,
+            setup.scenario.speed_ref_rad_s,
+        )
+        .expect("plant");
+        let mut pacing =
+            Pacing::own_clock(setup.config.run.mode, setup.period_ns()).expect("pacing");
+        let mut side = EmulatorSide::new(setup, plant, &pacing);
+        run_cycle(setup, &mut side, link, &mut pacing, CYCLES)
+    }
+
+    /// The emulator side in the one plant-side cycle computes the bits `simulate` computes:
+    /// measurements, actuations and truths, cycle by cycle.
+    #[test]
+    fn the_lockstep_cycle_of_the_emulator_side_is_bit_identical_to_simulate() {
+        let setup = setup(RunMode::Lockstep);
+        let mut link = DirectLink::new(&setup, |_| true, u64::MAX);
+        let report = run(&setup, &mut link).expect("run");
+        assert_eq!(report.cycles, CYCLES);
+        assert_eq!((report.deadline_misses, report.fallback_periods), (0, 0));
+        let mut simulation = Simulation::new(&setup.config, &setup.machine, setup.scenario.clone())
+            .expect("simulation");
+        for k in 0..CYCLES as usize {
+            let r = simulation.step();
+            assert_eq!(
+                link.measurements[k].value_bits(),
+                r.measurement.value_bits(),
+                "measurement {k}"
+            );
+            assert_eq!(
+                link.actuations[k].value_bits(),
+                r.actuation.value_bits(),
+                "actuation {k}"
+            );
+            assert_eq!(
+                link.truths[k].value_bits(),
+                r.truth.value_bits(),
+                "truth {k}"
+            );
+        }
+        assert_eq!(link.timings.len(), CYCLES as usize, "every cycle closed");
+        assert!(
+            link.timings
+                .iter()
+                .enumerate()
+                .all(|(k, t)| t.seq == k as u64)
+        );
+        // Not trivial: the current follows the first torque step.
+        assert!(link.truths.iter().any(|t| t.i_dq_a[1].abs() > 5.0));
+    }
+
+    /// Missing answers (realtime, periodic pacing): each is held (`run.miss_policy` = hold)
+    /// and flagged; the `max_consecutive_misses`-th in a row puts the emulator in its safe
+    /// state, whose periods bring the load machine's torque down.
+    #[test]
+    fn missing_answers_are_held_then_end_in_the_safe_state() {
+        let setup = setup(RunMode::Realtime);
+        let max = setup.config.run.max_consecutive_misses;
+        const FIRST_MISSING: u64 = 100;
+        let mut link = DirectLink::new(&setup, |k| k < FIRST_MISSING, u64::MAX);
+        let error = run(&setup, &mut link).expect_err("the safe state stops the run");
+        let PlantProcessError::SafeState {
+            seq,
+            cause,
+            periods,
+            torque_load_nm,
+        } = error
+        else {
+            panic!("not the safe state: {error}");
+        };
+        assert_eq!(seq, FIRST_MISSING + max - 1, "the {max}-th miss in a row");
+        assert_eq!(
+            cause,
+            SafeStateReason::Monitor(SafeStateCause::ConsecutiveMisses(max))
+        );
+        let held: Vec<u64> = link
+            .timings
+            .iter()
+            .filter(|t| t.flags & cycle_flags::HELD != 0)
+            .map(|t| t.seq)
+            .collect();
+        assert_eq!(held, (FIRST_MISSING..=seq).collect::<Vec<_>>());
+        let safe: Vec<u64> = link
+            .timings
+            .iter()
+            .filter(|t| t.flags & cycle_flags::SAFE_STATE != 0)
+            .map(|t| t.seq)
+            .collect();
+        assert_eq!(safe, [seq]);
+        // 10 ms of the safe state at 4 kHz.
+        assert_eq!(periods, 40);
+        assert_eq!(link.safe_state_truths.len() as u64, periods + 1);
+        assert!(
+            torque_load_nm.abs() < 0.01 * 58.0,
+            "load torque {torque_load_nm} N*m after the safe state"
+        );
+    }
+
+    /// A second actuation publisher is a safe-state cause of the loop itself, whatever the
+    /// plant side decided: the cycle closed when it is first seen is the last one.
+    #[test]
+    fn a_foreign_publisher_ends_the_run_at_the_cycle_it_is_seen() {
+        let setup = setup(RunMode::Lockstep);
+        const FOREIGN_FROM: u64 = 150;
+        let mut link = DirectLink::new(&setup, |_| true, FOREIGN_FROM);
+        let error = run(&setup, &mut link).expect_err("the safe state stops the run");
+        let PlantProcessError::SafeState { seq, cause, .. } = error else {
+            panic!("not the safe state: {error}");
+        };
+        // Seen after sample FOREIGN_FROM was published: at the close of that cycle.
+        assert_eq!(seq, FOREIGN_FROM);
+        assert_eq!(
+            cause,
+            SafeStateReason::ForeignActuationPublisher {
+                publishers: 2,
+                pids: vec![1, 2]
+            }
+        );
+        let last = link.timings.last().expect("timings");
+        assert_eq!(last.seq, seq);
+        assert_ne!(last.flags & cycle_flags::SAFE_STATE, 0);
+        assert_eq!(last.flags & cycle_flags::HELD, 0, "it was answered");
+    }
+}

@@ -326,7 +326,11 @@ fn a_second_actuation_publisher_during_a_bridge_run_stops_it_in_the_safe_state()
         !timed_out,
         "the run went on with a second publisher: {stderr}"
     );
-    assert!(!output.status.success(), "{stderr}");
+    assert!(
+        !output.status.success(),
+        "{stderr} STDOUT {}",
+        String::from_utf8_lossy(&output.stdout)
+    );
     // The bridge tells the board at once (BYE ERROR, detail 2); the board stand-in, in its
     // safe state, exits with the safe-state code and names the host's reason. Whichever of
     // bridge and endpoint the launcher sees end first, the run ends in the safe state and

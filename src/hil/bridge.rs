@@ -6,7 +6,9 @@
 //!
 //! # The board is the clock
 //!
-//! Cycle k starts when MEAS k arrives: the bridge publishes the scenario's setpoint k (the
+//! The bridge runs the one plant-side cycle ([`crate::hil::cycle::run_cycle`]) with the board
+//! as its plant side (`BoardSide`) and the external pacing ([`Pacing::External`]; lockstep:
+//! [`Pacing::Lockstep`]). Cycle k starts when MEAS k arrives: the bridge publishes the scenario's setpoint k (the
 //! setpoints come from the scenario beside the plant side, as in the emulator), the truth (if
 //! any) and the measurement, waits for actuation k and sends it as ACT k. Cycle k closes when
 //! MEAS k+1 arrives, because that frame carries the board's report on ACT k: whether it
@@ -39,25 +41,24 @@ use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::time::Duration;
 
 use rsm_config::RunMode;
-use rsm_ipc::{
-    Actuation, CycleTiming, LatencyHistogram, Measurement, PlantTruth, cycle_flags,
-    monotonic_now_ns,
-};
+use rsm_ipc::{Actuation, CycleTiming, LatencyHistogram, Setpoint, cycle_flags, monotonic_now_ns};
 use rsm_wire::{
     Act, Bye, Frame, Header, Hello, Meas, NO_PERIOD, Payload, Received as WireReceived, RxTracker,
     Timestamps, VERSION, board_status, bye_reason, capabilities, hello_options,
 };
 use serde::{Deserialize, Serialize};
 
+use crate::hil::cycle::{Begin, Pacing, PlantSide, Sample, Verdict, run_cycle};
 use crate::hil::endpoint::{is_timeout, measurement_from_wire, truth_from_wire};
 use crate::hil::launcher::BRIDGE_NAME;
+use crate::hil::monitor::Received;
 use crate::hil::plant::{
     CONNECT_TIMEOUT, IpcLink, LOCKSTEP_ANSWER_TIMEOUT, PlantLink, PlantOptions, PlantProcessError,
     PlantReport, SafeStateReason,
 };
 use crate::hil::recorder::PercentilesUs;
 use crate::hil::setup::{ProcessSetup, Role, report_warnings};
-use crate::simulation::{cycle_count, setpoint_at};
+use crate::simulation::cycle_count;
 
 /// How often the HELLO is repeated until the board answers.
 const HELLO_REPEAT: Duration = Duration::from_millis(100);
@@ -524,7 +525,32 @@ pub fn run_bridge(
             ""
         }
     );
-    let result = bridge_loop(setup, options, &mut link, &mut board);
+    let run = &setup.config.run;
+    let period_ns = setup.period_ns();
+    let mut pacing = Pacing::external(run.mode, period_ns);
+    let cycles = options
+        .plant
+        .cycles
+        .unwrap_or(cycle_count(&setup.scenario, run.period_s()) as u64);
+    let silence_ns = if pacing.is_lockstep() {
+        LOCKSTEP_ANSWER_TIMEOUT.as_nanos() as u64
+    } else {
+        period_ns.saturating_mul(options.silence_periods.max(1))
+    };
+    let mut side = BoardSide {
+        board,
+        period_s: run.period_s(),
+        budget_ns: pacing.budget_ns(setup),
+        silence_ns,
+        last_rx_ns: monotonic_now_ns(),
+        current: None,
+        open: None,
+        controller_gone_told: false,
+        deadline_misses: 0,
+        fallback_periods: 0,
+    };
+    let result = run_cycle(setup, &mut side, &mut link, &mut pacing, cycles);
+    let board = &mut side.board;
     // Tell the board the session is over (best effort: it may be gone).
     let reason = match &result {
         Ok(_) => bye_reason::END_OF_RUN,
@@ -545,153 +571,169 @@ pub fn run_bridge(
     })
 }
 
-/// The bridge's cycle (see the module documentation).
-fn bridge_loop(
-    setup: &ProcessSetup,
-    options: &BridgeOptions,
-    link: &mut IpcLink,
-    board: &mut Board,
-) -> Result<PlantReport, BridgeError> {
-    let run = &setup.config.run;
-    let period_ns = setup.period_ns();
-    let period_s = run.period_s();
-    let lockstep = run.mode == RunMode::Lockstep;
-    let cycles = options
-        .plant
-        .cycles
-        .unwrap_or(cycle_count(&setup.scenario, period_s) as u64);
-    let budget_ns = if lockstep {
-        u64::MAX
-    } else {
-        (run.deadline_budget_s * 1e9).round() as u64
-    };
-    let silence_ns = if lockstep {
-        LOCKSTEP_ANSWER_TIMEOUT.as_nanos() as u64
-    } else {
-        period_ns.saturating_mul(options.silence_periods.max(1))
-    };
-    let mut report = PlantReport::default();
-    let mut open: Option<OpenCycle> = None;
-    let mut last_rx_ns = monotonic_now_ns();
-    let mut controller_gone_told = false;
-    let loop_start_ns = last_rx_ns;
-    let last_seq = |open: &Option<OpenCycle>| open.map_or(-1, |o| o.seq as i64);
-    loop {
-        if link.termination_requested() {
-            report.interrupted = true;
-            break;
+/// The board as the plant side of the one plant-side cycle ([`crate::hil::cycle`]): its
+/// MEAS frames start the cycles, its reports in MEAS k+1 close cycle k, and actuation k goes
+/// to it as ACT k.
+struct BoardSide {
+    board: Board,
+    period_s: f64,
+    /// The deadline budget in ns (`u64::MAX` in lockstep).
+    budget_ns: u64,
+    /// Silence after which the board is given up, in ns.
+    silence_ns: u64,
+    /// When the last MEAS arrived.
+    last_rx_ns: u64,
+    /// The latest MEAS: sample k and the board's report on ACT k-1.
+    current: Option<(Header, Meas)>,
+    /// The cycle waiting for the board's report.
+    open: Option<OpenCycle>,
+    /// Whether the board was told that the controller is gone.
+    controller_gone_told: bool,
+    deadline_misses: u64,
+    fallback_periods: u64,
+}
+
+impl BoardSide {
+    fn last_seq(&self) -> i64 {
+        self.open.map_or(-1, |o| o.seq as i64)
+    }
+
+    fn silent(&self, reason: &'static str) -> BridgeError {
+        BridgeError::Silent {
+            endpoint: self.board.endpoint,
+            last_seq: self.last_seq(),
+            silent_ms: monotonic_now_ns().saturating_sub(self.last_rx_ns) as f64 / 1e6,
+            reason,
         }
-        let silence_at = last_rx_ns.saturating_add(silence_ns);
-        let slice_end = monotonic_now_ns().saturating_add(SLICE_NS).min(silence_at);
-        let (header, meas) = match board.receive(slice_end)? {
-            BoardRx::Meas(header, meas) => (header, meas),
-            BoardRx::Nothing => {
-                if monotonic_now_ns() >= silence_at {
-                    return Err(BridgeError::Silent {
-                        endpoint: board.endpoint,
-                        last_seq: last_seq(&open),
-                        silent_ms: (monotonic_now_ns() - last_rx_ns) as f64 / 1e6,
-                        reason: "no MEAS",
+    }
+
+    /// Tells the board once that the controller is gone, if it is.
+    fn watch_controller(&mut self, link: &impl PlantLink) -> Result<(), BridgeError> {
+        if !self.controller_gone_told && link.peer_gone() {
+            self.controller_gone_told = tell_controller_gone(&mut self.board)?;
+        }
+        Ok(())
+    }
+}
+
+impl PlantSide for BoardSide {
+    type Error = BridgeError;
+
+    fn period_s(&self) -> f64 {
+        self.period_s
+    }
+
+    fn begin<L: PlantLink>(&mut self, _k: u64, link: &mut L) -> Result<Begin, BridgeError> {
+        loop {
+            if link.termination_requested() {
+                return Ok(Begin::Interrupted);
+            }
+            let silence_at = self.last_rx_ns.saturating_add(self.silence_ns);
+            let slice_end = monotonic_now_ns().saturating_add(SLICE_NS).min(silence_at);
+            match self.board.receive(slice_end)? {
+                BoardRx::Meas(header, meas) => {
+                    let t_rx_ns = monotonic_now_ns();
+                    self.last_rx_ns = t_rx_ns;
+                    let k = header.period;
+                    if self.open.is_none()
+                        && meas.board_status & board_status::WATCHDOG_SAFE_STATE != 0
+                    {
+                        return Err(BridgeError::SafeState {
+                            endpoint: self.board.endpoint,
+                            seq: k as i64 - 1,
+                            why: safe_state_reason(0, self.controller_gone_told).to_owned(),
+                        });
+                    }
+                    self.current = Some((header, meas));
+                    return Ok(Begin::Sample(Sample {
+                        seq: k,
+                        measurement: measurement_from_wire(k, &meas),
+                        // The truth goes out only with a MEAS that carries one (an emulated
+                        // board's).
+                        truth: meas.truth.map(|t| truth_from_wire(k, &t)),
+                        arrived_ns: Some(t_rx_ns),
+                    }));
+                }
+                BoardRx::Nothing => {
+                    if monotonic_now_ns() >= silence_at {
+                        return Err(self.silent("no MEAS"));
+                    }
+                    self.watch_controller(link)?;
+                }
+                BoardRx::Refused => return Err(self.silent("its port is closed")),
+                BoardRx::SafeState(reason) => {
+                    return Err(BridgeError::SafeState {
+                        endpoint: self.board.endpoint,
+                        seq: self.last_seq(),
+                        why: safe_state_reason(reason, self.controller_gone_told).to_owned(),
                     });
                 }
-                if !controller_gone_told && link.peer_gone() {
-                    controller_gone_told = tell_controller_gone(board)?;
+                // A board that runs a fixed number of periods ends the session itself.
+                BoardRx::Bye(bye) if bye.reason == bye_reason::END_OF_RUN => {
+                    return Ok(Begin::End);
                 }
-                continue;
+                BoardRx::Bye(bye) => {
+                    return Err(BridgeError::BoardBye {
+                        endpoint: self.board.endpoint,
+                        reason: bye.reason,
+                        detail: bye.detail,
+                    });
+                }
             }
-            BoardRx::Refused => {
-                return Err(BridgeError::Silent {
-                    endpoint: board.endpoint,
-                    last_seq: last_seq(&open),
-                    silent_ms: (monotonic_now_ns() - last_rx_ns) as f64 / 1e6,
-                    reason: "its port is closed",
-                });
-            }
-            BoardRx::SafeState(reason) => {
-                return Err(BridgeError::SafeState {
-                    endpoint: board.endpoint,
-                    seq: last_seq(&open),
-                    why: safe_state_reason(reason, controller_gone_told),
-                });
-            }
-            // A board that runs a fixed number of periods ends the session itself.
-            BoardRx::Bye(bye) if bye.reason == bye_reason::END_OF_RUN => break,
-            BoardRx::Bye(bye) => {
-                return Err(BridgeError::BoardBye {
-                    endpoint: board.endpoint,
-                    reason: bye.reason,
-                    detail: bye.detail,
-                });
-            }
+        }
+    }
+
+    fn close(&mut self, seq: u64, _controller_gone: bool) -> (CycleTiming, Verdict) {
+        let (Some(open), Some((_, next))) = (self.open.take(), self.current) else {
+            // Unreachable: a cycle is closed only after its commit and the next MEAS.
+            return (
+                CycleTiming {
+                    seq,
+                    ..CycleTiming::default()
+                },
+                Verdict::Go,
+            );
         };
-        let t_rx_ns = monotonic_now_ns();
-        last_rx_ns = t_rx_ns;
-        let k = header.period;
-        if let Some(cycle) = open.take() {
-            let mut timing = close_cycle(board, &cycle, &meas, budget_ns);
-            // Exactly one controller drives the machine (as in the plant's loop): a second
-            // actuation publisher ends the session in the board's safe state.
-            let foreign = link.foreign_actuation_publishers();
-            if foreign.is_some() {
-                timing.flags |= cycle_flags::SAFE_STATE;
-            }
-            link.publish_timing(&timing)?;
-            if timing.flags & cycle_flags::DEADLINE_MISSED != 0 {
-                report.deadline_misses += 1;
-            }
-            if timing.flags & cycle_flags::HELD != 0 {
-                report.fallback_periods += 1;
-            }
-            if let Some(publishers) = foreign {
-                send_bye_error(board, BYE_DETAIL_FOREIGN_PUBLISHER)?;
-                return Err(BridgeError::SafeState {
-                    endpoint: board.endpoint,
-                    seq: cycle.seq as i64,
-                    why: SafeStateReason::ForeignActuationPublisher {
-                        publishers,
-                        pids: link.actuation_publisher_pids(),
-                    }
-                    .to_string(),
-                });
-            }
+        let timing = close_cycle(&mut self.board, &open, &next, self.budget_ns);
+        if timing.flags & cycle_flags::DEADLINE_MISSED != 0 {
+            self.deadline_misses += 1;
         }
-        if meas.board_status & board_status::WATCHDOG_SAFE_STATE != 0 {
-            return Err(BridgeError::SafeState {
-                endpoint: board.endpoint,
-                seq: k as i64 - 1,
-                why: safe_state_reason(0, controller_gone_told),
-            });
+        if timing.flags & cycle_flags::HELD != 0 {
+            self.fallback_periods += 1;
         }
-        if k >= cycles {
-            // MEAS `cycles` only closes the last cycle.
-            break;
-        }
-        let setpoint = setpoint_at(&setup.scenario, k, period_s);
-        let mut measurement: Measurement = measurement_from_wire(k, &meas);
-        if !lockstep {
-            // The controller and the deadline monitor work on the host's clock.
-            measurement.t_sample_ns = t_rx_ns;
-        }
-        // The truth goes out only with a MEAS that carries one (an emulated board's).
-        link.set_with_truth(meas.truth.is_some());
-        let truth: PlantTruth = meas
-            .truth
-            .map(|t| truth_from_wire(k, &t))
-            .unwrap_or_default();
-        link.publish_sample(&setpoint, &truth, &measurement)?;
-        report.cycles = report.cycles.max(k + 1);
-        let received = if lockstep {
-            wait_lockstep(link, k)?
+        let verdict = if next.board_status & board_status::WATCHDOG_SAFE_STATE != 0 {
+            Verdict::SafeState(SafeStateReason::Board(safe_state_reason(
+                0,
+                self.controller_gone_told,
+            )))
         } else {
-            let window_end = t_rx_ns.saturating_add(period_ns.saturating_sub(SEND_MARGIN_NS));
-            link.wait_actuation(k, window_end)?
+            Verdict::Go
         };
+        (timing, verdict)
+    }
+
+    fn answer_reserve_ns(&self) -> u64 {
+        SEND_MARGIN_NS
+    }
+
+    /// The board runs the period on its own.
+    fn advance(&mut self, _speed_ref_rad_s: f64) {}
+
+    fn commit<L: PlantLink>(
+        &mut self,
+        seq: u64,
+        t_sample_ns: u64,
+        setpoint: &Setpoint,
+        received: Option<Received>,
+        link: &mut L,
+    ) -> Result<(), BridgeError> {
+        let meas_tx_board_ns = self.current.map_or(0, |(header, _)| header.send_ns);
         let sent = match received {
             Some(r) => {
-                let act = Frame {
+                let mut frame = Frame {
                     header: Header {
-                        session_id: board.session_id,
-                        period: k,
+                        session_id: self.board.session_id,
+                        period: seq,
                         send_ns: 0,
                     },
                     payload: Payload::Act(Act {
@@ -700,55 +742,56 @@ fn bridge_loop(
                         speed_ref_rad_s: setpoint.speed_ref_rad_s,
                         torque_ref_nm: setpoint.torque_ref_nm,
                         controller_status: r.actuation.status,
-                        meas_send_ns: header.send_ns,
-                        host_rx_ns: t_rx_ns,
+                        meas_send_ns: meas_tx_board_ns,
+                        host_rx_ns: t_sample_ns,
                     }),
                 };
-                let mut frame = act;
                 let t_tx_ns = monotonic_now_ns();
                 frame.header.send_ns = t_tx_ns;
-                board.send(&frame)?;
-                board.report.acts_sent += 1;
+                self.board.send(&frame)?;
+                self.board.report.acts_sent += 1;
                 Some((r.actuation, t_tx_ns))
             }
             None => {
-                board.report.acts_not_sent += 1;
-                if !controller_gone_told && link.peer_gone() {
-                    controller_gone_told = tell_controller_gone(board)?;
-                }
+                self.board.report.acts_not_sent += 1;
+                self.watch_controller(link)?;
                 None
             }
         };
-        open = Some(OpenCycle {
-            seq: k,
-            meas_rx_ns: t_rx_ns,
-            meas_tx_board_ns: header.send_ns,
+        self.open = Some(OpenCycle {
+            seq,
+            meas_rx_ns: t_sample_ns,
+            meas_tx_board_ns,
             sent,
         });
+        Ok(())
     }
-    report.loop_s = monotonic_now_ns().saturating_sub(loop_start_ns) as f64 * 1e-9;
-    Ok(report)
-}
 
-/// Waits for actuation `seq` as long as the controller lives and answers within
-/// [`LOCKSTEP_ANSWER_TIMEOUT`].
-fn wait_lockstep(
-    link: &mut IpcLink,
-    seq: u64,
-) -> Result<Option<crate::hil::monitor::Received>, BridgeError> {
-    let start_ns = monotonic_now_ns();
-    loop {
-        let slice_end = monotonic_now_ns().saturating_add(SLICE_NS);
-        if let Some(r) = link.wait_actuation(seq, slice_end)? {
-            return Ok(Some(r));
-        }
-        if link.peer_gone()
-            || link.termination_requested()
-            || monotonic_now_ns().saturating_sub(start_ns)
-                > LOCKSTEP_ANSWER_TIMEOUT.as_nanos() as u64
+    /// Ends the session in the board's safe state: a second actuation publisher is told to
+    /// the board (BYE `ERROR`, detail [`BYE_DETAIL_FOREIGN_PUBLISHER`]); the board's own safe
+    /// state needs no word.
+    fn enter_safe_state<L: PlantLink>(
+        &mut self,
+        seq: u64,
+        reason: SafeStateReason,
+        _link: &mut L,
+        _pacing: &mut Pacing,
+    ) -> BridgeError {
+        if let SafeStateReason::ForeignActuationPublisher { .. } = reason
+            && let Err(e) = send_bye_error(&mut self.board, BYE_DETAIL_FOREIGN_PUBLISHER)
         {
-            return Ok(None);
+            return e;
         }
+        BridgeError::SafeState {
+            endpoint: self.board.endpoint,
+            seq: seq as i64,
+            why: reason.to_string(),
+        }
+    }
+
+    fn finish(&mut self, report: &mut PlantReport, _pacing: &Pacing) {
+        report.deadline_misses = self.deadline_misses;
+        report.fallback_periods = self.fallback_periods;
     }
 }
 
@@ -777,9 +820,10 @@ fn send_bye_error(board: &mut Board, detail: u32) -> Result<(), BridgeError> {
     Ok(())
 }
 
-fn safe_state_reason(reason: u32, controller_gone: bool) -> String {
+/// Why the board entered its safe state, in words (its STATUS reason code).
+fn safe_state_reason(reason: u32, controller_gone: bool) -> &'static str {
     if controller_gone {
-        return "the controller is gone (exited or not answering)".to_owned();
+        return "the controller is gone (exited or not answering)";
     }
     match reason {
         rsm_wire::status_reason::MISS_LIMIT => "too many consecutive periods without an ACT",
@@ -788,7 +832,6 @@ fn safe_state_reason(reason: u32, controller_gone: bool) -> String {
         rsm_wire::status_reason::TRIP_DC_LINK => "DC-link trip",
         _ => "the board's watchdog",
     }
-    .to_owned()
 }
 
 /// The deadline monitor's record of cycle `open.seq` from the board's report in the MEAS of

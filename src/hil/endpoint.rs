@@ -219,7 +219,7 @@ pub fn run_endpoint(
         },
         wire_hello.period_ns
     );
-    let mut plant = Plant::new(
+    let plant = Plant::new(
         &setup.config,
         &setup.machine,
         setup.scenario.speed_ref_rad_s,
@@ -246,7 +246,7 @@ pub fn run_endpoint(
         eprintln!("io-endpoint: warning: {w}");
     }
     // The host decides the length of the run: it ends with its BYE.
-    let result = run_plant_loop(&setup, &mut plant, &mut link, Some(u64::MAX - 1));
+    let result = run_plant_loop(&setup, plant, &mut link, Some(u64::MAX - 1));
     let mut report = EndpointReport {
         session_id,
         acts_late: link.acts_late,
@@ -524,7 +524,7 @@ impl PlantLink for UdpLink {
     fn publish_sample(
         &mut self,
         _setpoint: &Setpoint,
-        truth: &PlantTruth,
+        truth: Option<&PlantTruth>,
         measurement: &Measurement,
     ) -> Result<(), PlantProcessError> {
         let mut status = self.board_status;
@@ -548,7 +548,7 @@ impl PlantLink for UdpLink {
             consecutive_misses: u32::try_from(self.consecutive_misses).unwrap_or(u32::MAX),
             frames_bad: u32::try_from(self.tracker.counters().dropped() + self.frames_invalid)
                 .unwrap_or(u32::MAX),
-            truth: self.with_truth.then(|| truth_on_wire(truth)),
+            truth: truth.filter(|_| self.with_truth).map(truth_on_wire),
         };
         let frame = Frame {
             header: self.header(measurement.seq),

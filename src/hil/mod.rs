@@ -25,13 +25,15 @@
 //! waits until the controller publishes actuations and its streams have the expected
 //! subscribers (controller and recorder) before it takes the first sample.
 //!
-//! Modules: [`setup`] (common arguments, configuration, real-time options), [`monitor`]
+//! Modules: [`setup`] (common arguments, configuration, real-time options), [`cycle`] (the
+//! one plant-side cycle: pacing, plant sides, the loop), [`monitor`]
 //! (the deadline monitor's per-cycle decision), [`plant`], [`controller`], [`recorder`],
 //! [`liveness`] (watching a peer process), [`launcher`], [`live`] (the optional live view over
 //! the Foxglove WebSocket protocol).
 
 pub mod bridge;
 pub mod controller;
+pub mod cycle;
 pub mod endpoint;
 pub mod launcher;
 pub mod live;

@@ -1,18 +1,19 @@
-//! The `plant` process: the plant emulator as the run's clock (architecture §1-2).
+//! The `plant` process: the plant emulator as the run's clock (architecture §1-2), running
+//! the one plant-side cycle of [`crate::hil::cycle`] with the [`EmulatorSide`].
 //!
 //! Cycle k: publish setpoint k, the truth at t_k and measurement k; simulate period k with
 //! the actuation chosen at its start; wait for actuation k (realtime: until period k+1 is
 //! due, lockstep: until it arrives); at the start of period k+1 the deadline monitor
-//! ([`DeadlineMonitor`]) closes cycle k, publishes its [`CycleTiming`] and says what to
+//! ([`crate::hil::monitor::DeadlineMonitor`]) closes cycle k, publishes its [`CycleTiming`] and says what to
 //! apply over period k+1 (eq. 11). The loop allocates nothing and never blocks on a
 //! subscriber.
 //!
 //! - **realtime**: absolute periodic wake-ups at `run.rate_hz` on CLOCK_MONOTONIC
-//!   ([`PeriodicClock`]); measurements carry the CLOCK_MONOTONIC publication instant. A
+//!   ([`rsm_ipc::PeriodicClock`]); measurements carry the CLOCK_MONOTONIC publication instant. A
 //!   wake-up so late that deadlines passed skips them (the simulated plant advances one
 //!   period per served deadline) and counts them as overruns. After publishing measurement
 //!   k the plant first waits for actuation k (with the plant's wait strategy) until the
-//!   pre-step window ends, [`step_reserve_ns`] before the next deadline, so that an
+//!   pre-step window ends, [`EmulatorSide`]'s reserve before the next deadline, so that an
 //!   actuation arriving in time is timestamped on arrival, not after the plant's own step;
 //!   then it simulates period k (with actuation k-1: receiving actuation k earlier does
 //!   not change what is applied when, eq. 11) and, if actuation k has not come yet, waits
@@ -38,26 +39,26 @@ use rsm_ipc::names::EventDirection;
 use rsm_ipc::progress::{LOCKSTEP_RECORDER_LAG_CYCLES, RecorderProgress};
 use rsm_ipc::wait::WaitError;
 use rsm_ipc::{
-    Actuation, CycleTiming, IpcNode, Measurement, PeriodicClock, PlantTruth, Publisher,
-    ServiceNames, Setpoint, Waiter, Wake, cycle_flags, monotonic_now_ns,
+    Actuation, CycleTiming, IpcNode, Measurement, PlantTruth, Publisher, ServiceNames, Setpoint,
+    Waiter, Wake, monotonic_now_ns,
 };
 use rsm_plant::{Plant, PlantError};
 use serde::{Deserialize, Serialize};
 
+use crate::hil::cycle::{EmulatorSide, Pacing, run_cycle};
 use crate::hil::liveness::{ProcessWatch, WatchError};
-use crate::hil::monitor::{Apply, DeadlineMonitor, Received, SafeStateCause};
+use crate::hil::monitor::{Received, SafeStateCause};
 use crate::hil::setup::{
     IpcError, ProcessSetup, Role, SetupError, from_ipc_errors, report_warnings,
 };
-use crate::simulation::{cycle_count, setpoint_at, zero_actuation};
+use crate::hil::streams::SamplePorts;
+use crate::simulation::cycle_count;
 
 /// How long the plant waits for the controller and the recorder to connect.
 pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
 /// In lockstep, how long the plant waits for an actuation before it treats the controller
 /// as gone.
 pub const LOCKSTEP_ANSWER_TIMEOUT: Duration = Duration::from_secs(5);
-/// Slice of a blocking lockstep wait between liveness and signal checks.
-const LOCKSTEP_SLICE_NS: u64 = 1_000_000;
 /// Pause between looks at the recorder's progress while a lockstep plant waits for it.
 const RECORDER_HOLD_PAUSE: Duration = Duration::from_micros(200);
 /// How long a lockstep plant waits for a recorder that does not catch up before it goes
@@ -192,6 +193,9 @@ pub enum SafeStateReason {
         /// Their process ids (as far as they could still be read).
         pids: Vec<i32>,
     },
+    /// The plant side itself entered its safe state (a board's watchdog, trip or miss limit),
+    /// in its words.
+    Board(&'static str),
 }
 
 impl core::fmt::Display for SafeStateReason {
@@ -209,6 +213,7 @@ impl core::fmt::Display for SafeStateReason {
                  pids {}; exactly one controller may drive the machine)",
                 pid_list(pids)
             ),
+            SafeStateReason::Board(why) => f.write_str(why),
         }
     }
 }
@@ -227,18 +232,20 @@ fn pid_list(pids: &[i32]) -> String {
 /// The plant side's link to the rest of the set: where its samples go and where the
 /// actuations come from. The `plant` process links over iceoryx2 ([`IpcLink`]); the
 /// `io-endpoint` links over UDP to a `bridge` (`crate::hil::endpoint`). Both run the one
-/// plant-side cycle of [`run_plant_loop`], so a lockstep run over either is bit-identical to
-/// `simulate`.
+/// plant-side cycle of [`crate::hil::cycle::run_cycle`] (the emulator's through
+/// [`run_plant_loop`], the bridge's with the board as its plant side), so a lockstep run over
+/// either is bit-identical to `simulate`.
 pub trait PlantLink {
     /// Waits until the peers are connected (the controller, and the subscribers the link
     /// expects).
     fn connect(&mut self) -> Result<(), PlantProcessError>;
-    /// Publishes sample k: the scenario's setpoint, the plant's true state and the
-    /// measurement, in this order, and wakes the controller side.
+    /// Publishes sample k: the scenario's setpoint, the plant's true state (if the plant
+    /// side has one: a board has none) and the measurement, in this order, and wakes the
+    /// controller side.
     fn publish_sample(
         &mut self,
         setpoint: &Setpoint,
-        truth: &PlantTruth,
+        truth: Option<&PlantTruth>,
         measurement: &Measurement,
     ) -> Result<(), PlantProcessError>;
     /// Publishes the deadline monitor's record of a closed cycle.
@@ -284,11 +291,8 @@ pub trait PlantLink {
 /// controller's pid.
 pub struct IpcLink {
     node: IpcNode,
-    setpoints: Publisher<Setpoint>,
-    measurements: Publisher<Measurement>,
-    truths: Publisher<PlantTruth>,
+    samples: SamplePorts,
     timings: Publisher<CycleTiming>,
-    wake: Wake,
     actuations: Waiter<Actuation>,
     watch: Option<ProcessWatch>,
     controller_pid: Option<i32>,
@@ -318,11 +322,12 @@ impl IpcLink {
         let node = IpcNode::new(node_name, ServiceNames::new(setup.run_id.clone()))?;
         let strategy = setup.plant_wait_strategy();
         Ok(Self {
-            setpoints: node.publisher()?,
-            measurements: node.publisher()?,
-            truths: node.publisher()?,
+            samples: SamplePorts::new(
+                &node,
+                Wake::new(&node, EventDirection::PlantToController, strategy)?,
+                true,
+            )?,
             timings: node.publisher()?,
-            wake: Wake::new(&node, EventDirection::PlantToController, strategy)?,
             actuations: Waiter::<Actuation>::new(&node, strategy)?,
             watch: options.controller_pid.map(ProcessWatch::new).transpose()?,
             controller_pid: options.controller_pid,
@@ -334,14 +339,6 @@ impl IpcLink {
                 .transpose()?,
             node,
         })
-    }
-}
-
-impl IpcLink {
-    /// Whether the true state is published (a bridge learns it from the board's HELLO_ACK,
-    /// after the start-up handshake).
-    pub fn set_with_truth(&mut self, with_truth: bool) {
-        self.with_truth = with_truth;
     }
 }
 
@@ -371,9 +368,9 @@ impl PlantLink for IpcLink {
                     });
                 }
             }
-            let subscribers = self.measurements.subscriber_count();
+            let subscribers = self.samples.measurement_subscribers();
             let telemetry = expected < 2
-                || ((!self.with_truth || self.truths.subscriber_count() >= 1)
+                || ((!self.with_truth || self.samples.truth_subscribers() >= 1)
                     && self.timings.subscriber_count() >= 1);
             if publishers >= 1 && subscribers >= expected && telemetry {
                 return Ok(());
@@ -393,16 +390,10 @@ impl PlantLink for IpcLink {
     fn publish_sample(
         &mut self,
         setpoint: &Setpoint,
-        truth: &PlantTruth,
+        truth: Option<&PlantTruth>,
         measurement: &Measurement,
     ) -> Result<(), PlantProcessError> {
-        self.setpoints.publish(setpoint)?;
-        if self.with_truth {
-            self.truths.publish(truth)?;
-        }
-        self.measurements.publish(measurement)?;
-        self.wake.wake()?;
-        Ok(())
+        Ok(self.samples.publish(Some(setpoint), truth, measurement)?)
     }
 
     fn publish_timing(&mut self, timing: &CycleTiming) -> Result<(), PlantProcessError> {
@@ -411,8 +402,7 @@ impl PlantLink for IpcLink {
     }
 
     fn publish_truth(&mut self, truth: &PlantTruth) -> Result<(), PlantProcessError> {
-        self.truths.publish(truth)?;
-        Ok(())
+        Ok(self.samples.publish_truth(truth)?)
     }
 
     fn wait_actuation(
@@ -481,7 +471,7 @@ pub fn run_plant(
     options: &PlantOptions,
     on_ready: impl FnOnce(),
 ) -> Result<PlantReport, PlantProcessError> {
-    let mut plant = Plant::new(
+    let plant = Plant::new(
         &setup.config,
         &setup.machine,
         setup.scenario.speed_ref_rad_s,
@@ -491,159 +481,26 @@ pub fn run_plant(
     report_warnings(Role::Plant, &warnings);
     on_ready();
     link.connect()?;
-    run_plant_loop(setup, &mut plant, &mut link, options.cycles)
+    run_plant_loop(setup, plant, &mut link, options.cycles)
 }
 
-/// The plant-side cycle (see the module documentation) of `plant` over `link`, for
-/// `cycles` cycles (default: the scenario's duration), after the link is connected.
+/// The plant-side cycle ([`crate::hil::cycle`]) of the emulator `plant` over `link`, for
+/// `cycles` cycles (default: the scenario's duration), after the link is connected: paced by
+/// its own clock in realtime, by the controller's answers in lockstep.
 pub fn run_plant_loop(
     setup: &ProcessSetup,
-    plant: &mut Plant,
+    plant: Plant,
     link: &mut impl PlantLink,
     cycles: Option<u64>,
 ) -> Result<PlantReport, PlantProcessError> {
-    let run = &setup.config.run;
     let period_ns = setup.period_ns();
     if period_ns == 0 {
         return Err(PlantProcessError::ZeroPeriod);
     }
     let cycles = cycles.unwrap_or(cycle_count(&setup.scenario, plant.period_s()) as u64);
-    // Lockstep has no deadlines: nothing is over budget there.
-    let budget_ns = match run.mode {
-        RunMode::Realtime => (run.deadline_budget_s * 1e9).round() as u64,
-        RunMode::Lockstep => u64::MAX,
-    };
-    let mut monitor = DeadlineMonitor::new(budget_ns, run.miss_policy, run.max_consecutive_misses);
-    let mut clock = match run.mode {
-        RunMode::Realtime => {
-            Some(PeriodicClock::new(period_ns).map_err(|_| PlantProcessError::ZeroPeriod)?)
-        }
-        RunMode::Lockstep => None,
-    };
-    let period_s = plant.period_s();
-    let mut measurement = plant.sample();
-    let mut truth = plant.truth();
-    let mut applied = zero_actuation();
-    let mut received: Option<Received> = None;
-    let mut t_sample_ns = 0;
-    let mut step_peak_ns = 0;
-    let mut report = PlantReport::default();
-    let loop_start_ns = monotonic_now_ns();
-    for k in 0..=cycles {
-        if let Some(clock) = clock.as_mut() {
-            clock.wait();
-        }
-        if k > 0 {
-            let seq = k - 1;
-            let mut gone = false;
-            match clock {
-                Some(_) => {
-                    if received.is_none() {
-                        gone = link.peer_gone();
-                    }
-                }
-                None => match wait_lockstep(link, seq)? {
-                    LockstepWait::Received(r) => received = Some(r),
-                    LockstepWait::Gone => gone = true,
-                    LockstepWait::Interrupted => {
-                        report.interrupted = true;
-                        break;
-                    }
-                },
-            }
-            let (mut timing, mut apply) =
-                monitor.close_cycle(seq, t_sample_ns, received.take(), gone);
-            // Exactly one controller drives the machine: a second actuation publisher is
-            // a safe-state cause of its own (whatever actuation arrived is not applied).
-            let foreign = link.foreign_actuation_publishers();
-            if foreign.is_some() {
-                timing.flags |= cycle_flags::SAFE_STATE;
-                apply = Apply::SafeState;
-            }
-            link.publish_timing(&timing)?;
-            match apply {
-                Apply::Fresh(a) => applied = a,
-                Apply::Hold => {}
-                Apply::Zero => applied = zero_actuation(),
-                Apply::SafeState => {
-                    let cause = match foreign {
-                        Some(publishers) => SafeStateReason::ForeignActuationPublisher {
-                            publishers,
-                            pids: link.actuation_publisher_pids(),
-                        },
-                        None => {
-                            let cause = monitor
-                                .safe_state()
-                                .unwrap_or(SafeStateCause::ControllerGone);
-                            link.on_safe_state(cause);
-                            SafeStateReason::Monitor(cause)
-                        }
-                    };
-                    let (periods, after) =
-                        enter_safe_state(plant, link, truth, &setup.scenario, clock.as_mut())?;
-                    return Err(PlantProcessError::SafeState {
-                        seq,
-                        cause,
-                        periods,
-                        torque_load_nm: after.torque_load_nm,
-                    });
-                }
-            }
-        }
-        if k == cycles {
-            break;
-        }
-        if link.termination_requested() {
-            report.interrupted = true;
-            break;
-        }
-        if clock.is_none() && link.hold_for_recorder(k) {
-            report.recorder_holds += 1;
-        }
-        let setpoint = setpoint_at(&setup.scenario, k, period_s);
-        t_sample_ns = monotonic_now_ns();
-        if clock.is_some() {
-            measurement.t_sample_ns = t_sample_ns;
-        }
-        link.publish_sample(&setpoint, &truth, &measurement)?;
-        report.cycles = k + 1;
-        if let Some(clock) = &clock {
-            let window_end = clock
-                .next_deadline_ns()
-                .saturating_sub(step_reserve_ns(step_peak_ns));
-            received = link.wait_actuation(k, window_end)?;
-        }
-        let step_start_ns = monotonic_now_ns();
-        (measurement, truth) = plant.step(&applied, setpoint.speed_ref_rad_s);
-        step_peak_ns = decayed_peak_ns(
-            step_peak_ns,
-            monotonic_now_ns().saturating_sub(step_start_ns),
-        );
-        if let Some(clock) = &clock
-            && received.is_none()
-        {
-            received = link.wait_actuation(k, clock.next_deadline_ns())?;
-        }
-    }
-    report.deadline_misses = monitor.deadline_misses();
-    report.fallback_periods = monitor.fallback_periods();
-    report.overruns = clock.as_ref().map_or(0, PeriodicClock::overruns);
-    report.loop_s = monotonic_now_ns().saturating_sub(loop_start_ns) as f64 * 1e-9;
-    Ok(report)
-}
-
-/// Time kept free before a realtime deadline for simulating the period: twice the decayed
-/// peak step time plus [`STEP_RESERVE_MARGIN_NS`].
-fn step_reserve_ns(step_peak_ns: u64) -> u64 {
-    step_peak_ns
-        .saturating_mul(2)
-        .saturating_add(STEP_RESERVE_MARGIN_NS)
-}
-
-/// A peak that follows a longer step at once and otherwise decays by 1/64 per period (a
-/// host stall during one step is forgotten within a few hundred periods).
-fn decayed_peak_ns(peak_ns: u64, step_ns: u64) -> u64 {
-    step_ns.max(peak_ns - peak_ns / 64)
+    let mut pacing = Pacing::own_clock(setup.config.run.mode, period_ns)?;
+    let mut side = EmulatorSide::new(setup, plant, &pacing);
+    run_cycle(setup, &mut side, link, &mut pacing, cycles)
 }
 
 /// Waits for actuation `seq` until `deadline_ns`; older actuations (late answers) are
@@ -671,56 +528,4 @@ fn wait_until(
             None => return Ok(None),
         }
     }
-}
-
-/// Outcome of a lockstep wait.
-enum LockstepWait {
-    Received(Received),
-    Gone,
-    Interrupted,
-}
-
-/// Waits for actuation `seq` as long as the controller lives and answers within
-/// [`LOCKSTEP_ANSWER_TIMEOUT`].
-fn wait_lockstep(link: &mut impl PlantLink, seq: u64) -> Result<LockstepWait, PlantProcessError> {
-    let start_ns = monotonic_now_ns();
-    let timeout_ns = LOCKSTEP_ANSWER_TIMEOUT.as_nanos() as u64;
-    loop {
-        let slice_end = monotonic_now_ns().saturating_add(LOCKSTEP_SLICE_NS);
-        if let Some(r) = link.wait_actuation(seq, slice_end)? {
-            return Ok(LockstepWait::Received(r));
-        }
-        // A dead controller first: a stop signal may follow its death.
-        if link.peer_gone() || monotonic_now_ns().saturating_sub(start_ns) > timeout_ns {
-            return Ok(LockstepWait::Gone);
-        }
-        if link.termination_requested() {
-            return Ok(LockstepWait::Interrupted);
-        }
-    }
-}
-
-/// The safe state: the load machine's torque off ([`Plant::set_load_machine_enabled`]) and
-/// the zero voltage vector on the RSM for [`SAFE_STATE_DURATION_S`] (at least one period;
-/// realtime: paced by `clock`), publishing the truth at its start and after every period so
-/// the recording shows the torque falling. Returns the periods run and the last truth.
-fn enter_safe_state(
-    plant: &mut Plant,
-    link: &mut impl PlantLink,
-    truth: PlantTruth,
-    scenario: &rsm_config::Scenario,
-    mut clock: Option<&mut PeriodicClock>,
-) -> Result<(u64, PlantTruth), PlantProcessError> {
-    plant.set_load_machine_enabled(false);
-    link.publish_truth(&truth)?;
-    let periods = ((SAFE_STATE_DURATION_S / plant.period_s()).ceil() as u64).max(1);
-    let mut after = truth;
-    for _ in 0..periods {
-        (_, after) = plant.step(&zero_actuation(), scenario.speed_ref_rad_s);
-        link.publish_truth(&after)?;
-        if let Some(clock) = clock.as_deref_mut() {
-            clock.wait();
-        }
-    }
-    Ok((periods, after))
 }

@@ -12,10 +12,76 @@ use std::time::{Duration, Instant};
 
 use rsm_ipc::services::{ReceiveError, SubscriberCreateError};
 use rsm_ipc::{
-    Actuation, ControllerState, CycleTiming, IpcNode, Measurement, PlantTruth, Setpoint, Stream,
-    Subscriber, SubscriberRole, monotonic_now_ns,
+    Actuation, ControllerState, CycleTiming, IpcNode, Measurement, PlantTruth, Publisher, Setpoint,
+    Stream, Subscriber, SubscriberRole, Wake, monotonic_now_ns,
 };
+
+use crate::hil::setup::IpcError;
 use rsm_recordings::RecordedSample;
+
+/// The ports a plant side publishes sample k on, and the one order of a sample's
+/// publication: setpoint k, the true state k (if the side has one), measurement k, then the
+/// wake-up of the controller side. The `plant` process and the `bridge`
+/// ([`crate::hil::plant::IpcLink`]) and a republish ([`crate::replay::republish`]) publish
+/// through it, so a controller always finds setpoint k when measurement k arrives
+/// (deterministic in lockstep), whoever stands in for the plant.
+pub struct SamplePorts {
+    setpoints: Publisher<Setpoint>,
+    measurements: Publisher<Measurement>,
+    /// `None` for a side that never has a true state (a republish).
+    truths: Option<Publisher<PlantTruth>>,
+    wake: Wake,
+}
+
+impl SamplePorts {
+    /// The ports on `node`; `wake` wakes the controller side; `with_truths`: whether the side
+    /// may publish true states.
+    pub fn new(node: &IpcNode, wake: Wake, with_truths: bool) -> Result<Self, IpcError> {
+        Ok(Self {
+            setpoints: node.publisher()?,
+            measurements: node.publisher()?,
+            truths: with_truths.then(|| node.publisher()).transpose()?,
+            wake,
+        })
+    }
+
+    /// Publishes sample k: `setpoint` (a replayed recording may lack it), `truth`, then
+    /// `measurement`, and wakes the controller side. No allocation.
+    pub fn publish(
+        &self,
+        setpoint: Option<&Setpoint>,
+        truth: Option<&PlantTruth>,
+        measurement: &Measurement,
+    ) -> Result<(), IpcError> {
+        if let Some(setpoint) = setpoint {
+            self.setpoints.publish(setpoint)?;
+        }
+        if let (Some(truths), Some(truth)) = (&self.truths, truth) {
+            truths.publish(truth)?;
+        }
+        self.measurements.publish(measurement)?;
+        self.wake.wake()?;
+        Ok(())
+    }
+
+    /// Publishes a true state alone (the safe state's, which no measurement goes with).
+    pub fn publish_truth(&self, truth: &PlantTruth) -> Result<(), IpcError> {
+        if let Some(truths) = &self.truths {
+            truths.publish(truth)?;
+        }
+        Ok(())
+    }
+
+    /// Processes subscribed to the measurements.
+    pub fn measurement_subscribers(&self) -> usize {
+        self.measurements.subscriber_count()
+    }
+
+    /// Processes subscribed to the true states (0 without truth publisher).
+    pub fn truth_subscribers(&self) -> usize {
+        self.truths.as_ref().map_or(0, Publisher::subscriber_count)
+    }
+}
 
 /// The sequence number of a sample (the live view decimates by it, the run's statistics
 /// count gaps in it): defined with each sample type by `rsm_ipc::sample_type!`.

@@ -36,7 +36,7 @@ use std::time::Duration;
 use rsm_ipc::clock::sleep_until_ns;
 use rsm_ipc::names::EventDirection;
 use rsm_ipc::{
-    Actuation, IpcNode, Measurement, Publisher, RunId, ServiceNames, Setpoint, Stream, Subscriber,
+    Actuation, IpcNode, Measurement, RunId, ServiceNames, Setpoint, Stream, Subscriber,
     SubscriberRole, Wake, monotonic_now_ns,
 };
 use rsm_recordings::writer::CreateError;
@@ -45,7 +45,7 @@ use rsm_recordings::{RecordingInfo, RecordingWriter, WriterOptions, WrittenCount
 use super::input::{LoadedRecording, RecordingInputError};
 use crate::hil::recorder::{RecordingFailure, RecordingFile};
 use crate::hil::setup::{IpcError, from_ipc_errors};
-use crate::hil::streams::Subscriptions;
+use crate::hil::streams::{SamplePorts, Subscriptions};
 
 /// How fast the samples are republished.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -179,11 +179,10 @@ const POLL: Duration = Duration::from_micros(20);
 /// Longest wait for the answer to the last measurement in the paced mode.
 const LAST_ANSWER_WAIT_NS: u64 = 200_000_000;
 
-/// The publishing ports.
+/// The publishing ports: the plant side's sample ports (without true states) and the
+/// answers.
 struct Ports {
-    setpoints: Publisher<Setpoint>,
-    measurements: Publisher<Measurement>,
-    wake: Wake,
+    samples: SamplePorts,
     actuations: Subscriber<Actuation>,
 }
 
@@ -218,10 +217,12 @@ pub fn republish_with_progress(
     let names = ServiceNames::new(options.run_id.clone());
     let node = IpcNode::new("replay", names.clone())?;
     let ports = Ports {
-        setpoints: node.publisher::<Setpoint>()?,
-        measurements: node.publisher::<Measurement>()?,
         // The controller's strategy is its own configuration's: wake both ways.
-        wake: Wake::both(&node, EventDirection::PlantToController)?,
+        samples: SamplePorts::new(
+            &node,
+            Wake::both(&node, EventDirection::PlantToController)?,
+            false,
+        )?,
         // A deep buffer: in the paced mode the answers are drained between publications, and
         // a one-sample buffer would let answer k+1 overwrite answer k before it is counted.
         actuations: node.subscriber::<Actuation>(SubscriberRole::Recorder)?,
@@ -300,7 +301,7 @@ fn publish_all(
     // their subscribers and actuations a publisher.
     let wanted_subscribers = 1 + usize::from(with_recorder);
     let connect_deadline = monotonic_now_ns().saturating_add(timeout_ns);
-    while ports.measurements.subscriber_count() < wanted_subscribers
+    while ports.samples.measurement_subscribers() < wanted_subscribers
         || ports.actuations.publisher_count() < 1
     {
         if monotonic_now_ns() > connect_deadline {
@@ -328,11 +329,9 @@ fn publish_all(
             let offset_ns = measurement.t_sample_ns.saturating_sub(t0_ns) as f64 / speed;
             sleep_until_ns(start_ns.saturating_add(offset_ns as u64));
         }
-        if let Some(setpoint) = setpoints.get(&measurement.seq) {
-            ports.setpoints.publish(setpoint)?;
-        }
-        ports.measurements.publish(measurement)?;
-        ports.wake.wake()?;
+        ports
+            .samples
+            .publish(setpoints.get(&measurement.seq), None, measurement)?;
         if options.pacing == Pacing::AsFastAsPossible {
             let deadline = monotonic_now_ns().saturating_add(timeout_ns);
             wait_for_answer(&ports.actuations, &mut answered, measurement.seq, deadline)?;

@@ -32,6 +32,7 @@
 //! [`csv`] (every cycle as CSV).
 
 pub mod csv;
+pub mod emulator;
 pub mod metrics;
 
 use std::time::Instant;
@@ -44,6 +45,7 @@ use rsm_ipc::{Actuation, ControllerState, Measurement, PlantTruth, Setpoint, act
 use rsm_machine::fem::MachineData;
 use rsm_plant::{Plant, PlantError};
 
+pub use emulator::{Emulator, zero_actuation};
 pub use metrics::{ComputeSummary, MetricsSettings, RunMetrics, StepMetrics, evaluate};
 
 /// Longest run [`Simulation::new`] accepts, in cycles (500 s at 4 kHz; the records of
@@ -201,29 +203,15 @@ pub fn cycle_count(scenario: &Scenario, period_s: f64) -> f64 {
     }
 }
 
-/// The actuation over period 0, before the controller has answered: the zero voltage vector
-/// (equal duties; centre-aligned, half in 000 and half in 111).
-pub fn zero_actuation() -> Actuation {
-    Actuation {
-        duty_abc: [0.5; 3],
-        ..Actuation::default()
-    }
-}
-
 /// The lockstep closed loop of one scenario (see the module documentation).
 #[derive(Debug, Clone)]
 pub struct Simulation {
-    plant: Plant,
+    /// The plant side: the plant with sample `k` of the next cycle and `a_{k-1}`.
+    emulator: Emulator,
     controller: Controller,
     scenario: Scenario,
     period_s: f64,
     cycles: u64,
-    /// `m_k` of the next cycle.
-    measurement: Measurement,
-    /// The truth at `t_k` of the next cycle.
-    truth: PlantTruth,
-    /// `a_{k-1}`: applied over period `k`.
-    applied: Actuation,
 }
 
 impl Simulation {
@@ -250,7 +238,7 @@ impl Simulation {
 
     /// The closed loop of an already built plant (at its start) and controller.
     pub fn from_parts(
-        mut plant: Plant,
+        plant: Plant,
         controller: Controller,
         scenario: Scenario,
     ) -> Result<Self, SimulationError> {
@@ -264,17 +252,12 @@ impl Simulation {
                 max: MAX_CYCLES,
             });
         }
-        let measurement = plant.sample();
-        let truth = plant.truth();
         Ok(Self {
-            plant,
+            emulator: Emulator::new(plant),
             controller,
             scenario,
             period_s,
             cycles: cycles as u64,
-            measurement,
-            truth,
-            applied: zero_actuation(),
         })
     }
 
@@ -290,7 +273,7 @@ impl Simulation {
 
     /// The plant.
     pub fn plant(&self) -> &Plant {
-        &self.plant
+        self.emulator.plant()
     }
 
     /// The control period T_s in s.
@@ -305,7 +288,7 @@ impl Simulation {
 
     /// The index `k` of the next cycle.
     pub fn next_cycle(&self) -> u64 {
-        self.measurement.seq
+        self.emulator.measurement().seq
     }
 
     /// Whether every cycle of the scenario has run.
@@ -315,8 +298,8 @@ impl Simulation {
 
     /// Runs cycle `k` (also past the scenario's end: the last torque holds). No allocation.
     pub fn step(&mut self) -> CycleRecord {
-        let measurement = self.measurement;
-        let truth = self.truth;
+        let measurement = *self.emulator.measurement();
+        let truth = *self.emulator.truth();
         let setpoint = setpoint_at(&self.scenario, measurement.seq, self.period_s);
         let start = Instant::now();
         let (actuation, state) = self.controller.feedback(&measurement, &setpoint);
@@ -324,11 +307,9 @@ impl Simulation {
         let start = Instant::now();
         self.controller.prepare();
         let prepare_call_ns = elapsed_ns(start);
-        let (next_measurement, next_truth) =
-            self.plant.step(&self.applied, setpoint.speed_ref_rad_s);
-        self.applied = actuation;
-        self.measurement = next_measurement;
-        self.truth = next_truth;
+        // Period k with a_{k-1}; a_k over period k+1 (eq. 11).
+        self.emulator.advance(setpoint.speed_ref_rad_s);
+        self.emulator.apply(actuation);
         CycleRecord {
             measurement,
             setpoint,
@@ -352,7 +333,7 @@ impl Simulation {
                 Controller::Nmpc(_) => ControllerKind::Nmpc,
                 Controller::Pi(_) => ControllerKind::Pi,
             },
-            vsi: self.plant.params().vsi,
+            vsi: self.emulator.plant().params().vsi,
             period_s: self.period_s,
             scenario: self.scenario,
             records,

@@ -1,0 +1,497 @@
+//! The plant-side cycle: one loop for every plant side of the process set (issue 11 §1).
+//!
+//! A run's plant side is where the samples come from and where the actuations go: the
+//! emulator ([`EmulatorSide`], in the `plant` process and the `io-endpoint`) or an I/O board
+//! behind the wire (`crate::hil::bridge`). Its link to the controller side is a
+//! [`PlantLink`] (iceoryx2, or UDP for the `io-endpoint`), its clock a [`Pacing`]. The one
+//! loop [`run_cycle`] holds everything they share, so each fact of a cycle exists once:
+//!
+//! 1. **start of cycle k** ([`Pacing`]): a periodic wake-up (the emulator is the clock), the
+//!    close of the previous cycle (lockstep), or the board's MEAS k (the board is the clock);
+//!    the side gives sample k ([`PlantSide::begin`]);
+//! 2. **close of cycle k-1** ([`PlantSide::close`]): its [`CycleTiming`] and what happens
+//!    next; a second `Actuation` publisher on the run is a safe-state cause whatever the
+//!    side decided; the timing is published, and a safe state ends the run
+//!    ([`PlantSide::enter_safe_state`]);
+//! 3. **sample k**: the scenario's setpoint k ([`setpoint_at`]: the setpoints come from the
+//!    scenario beside the plant side, not from it), the true state if the side has one (a
+//!    board has none), the measurement;
+//! 4. **actuation k**: waited for as the pacing says (realtime: until the answer window ends,
+//!    [`PlantSide::answer_reserve_ns`] before the end of the period; lockstep: until it
+//!    arrives or the controller is gone); the side simulates period k
+//!    ([`PlantSide::advance`]: the emulator with actuation k-1, eq. 11; a board runs on its
+//!    own) and takes actuation k for period k+1 ([`PlantSide::commit`]: the emulator keeps it,
+//!    the bridge sends it as ACT k).
+//!
+//! The loop allocates nothing and never blocks on a subscriber; a lockstep run is
+//! bit-identical to `simulate` because the emulator side calls the same
+//! [`Emulator`](crate::simulation::Emulator) in the same order as
+//! [`Simulation::step`](crate::simulation::Simulation::step).
+
+use rsm_config::RunMode;
+use rsm_ipc::{
+    CycleTiming, Measurement, PeriodicClock, PlantTruth, Setpoint, cycle_flags, monotonic_now_ns,
+};
+use rsm_plant::Plant;
+
+use crate::hil::monitor::{Apply, DeadlineMonitor, Received, SafeStateCause};
+use crate::hil::plant::{
+    LOCKSTEP_ANSWER_TIMEOUT, PlantLink, PlantProcessError, PlantReport, SAFE_STATE_DURATION_S,
+    STEP_RESERVE_MARGIN_NS, SafeStateReason,
+};
+use crate::hil::setup::ProcessSetup;
+use crate::simulation::{Emulator, setpoint_at};
+
+/// Slice of a blocking lockstep wait between liveness and signal checks.
+const LOCKSTEP_SLICE_NS: u64 = 1_000_000;
+
+/// How cycle k of the plant side starts and how long its actuation is waited for.
+#[derive(Debug)]
+pub enum Pacing {
+    /// Realtime, the plant side is the clock: absolute periodic wake-ups on CLOCK_MONOTONIC;
+    /// actuation k is waited for until the answer window before the next wake-up ends, then
+    /// (if it has not come) until the wake-up itself.
+    Periodic(PeriodicClock),
+    /// No clock: cycle k+1 starts once actuation k has arrived (or the controller is gone,
+    /// or did not answer within [`LOCKSTEP_ANSWER_TIMEOUT`]).
+    Lockstep,
+    /// Realtime, the plant side's frames are the clock (a board): cycle k starts when
+    /// sample k arrives, and actuation k is waited for until `period_ns` after that, less
+    /// the side's [`PlantSide::answer_reserve_ns`].
+    External {
+        /// The control period in ns.
+        period_ns: u64,
+    },
+}
+
+impl Pacing {
+    /// The pacing of a plant side that is its own clock (the emulator): periodic at
+    /// `period_ns` in realtime, lockstep otherwise.
+    pub fn own_clock(mode: RunMode, period_ns: u64) -> Result<Self, PlantProcessError> {
+        Ok(match mode {
+            RunMode::Realtime => Self::Periodic(
+                PeriodicClock::new(period_ns).map_err(|_| PlantProcessError::ZeroPeriod)?,
+            ),
+            RunMode::Lockstep => Self::Lockstep,
+        })
+    }
+
+    /// The pacing of a plant side whose frames are the clock (a board): its frames in
+    /// realtime, lockstep otherwise.
+    pub fn external(mode: RunMode, period_ns: u64) -> Self {
+        match mode {
+            RunMode::Realtime => Self::External { period_ns },
+            RunMode::Lockstep => Self::Lockstep,
+        }
+    }
+
+    /// Whether cycles follow the controller's answers (no deadlines, simulated time).
+    pub fn is_lockstep(&self) -> bool {
+        matches!(self, Self::Lockstep)
+    }
+
+    /// The periodic clock, if the plant side is its own clock in realtime.
+    pub fn clock_mut(&mut self) -> Option<&mut PeriodicClock> {
+        match self {
+            Self::Periodic(clock) => Some(clock),
+            _ => None,
+        }
+    }
+
+    /// The deadline monitor's turnaround budget in ns for `setup`'s run: none (`u64::MAX`)
+    /// in lockstep, where nothing is over budget.
+    pub fn budget_ns(&self, setup: &ProcessSetup) -> u64 {
+        if self.is_lockstep() {
+            u64::MAX
+        } else {
+            (setup.config.run.deadline_budget_s * 1e9).round() as u64
+        }
+    }
+}
+
+/// Sample k as the plant side gives it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Its period index k (a board's may skip periods whose MEAS was lost).
+    pub seq: u64,
+    /// The measurement (its `t_sample_ns` is replaced by the publication instant in
+    /// realtime).
+    pub measurement: Measurement,
+    /// The true state at the sampling instant, if the side has one (a board has none).
+    pub truth: Option<PlantTruth>,
+    /// When the sample arrived (CLOCK_MONOTONIC), for a side whose samples arrive (a board);
+    /// `None`: the loop takes the publication instant.
+    pub arrived_ns: Option<u64>,
+}
+
+/// How the start of a cycle went.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Begin {
+    /// Sample k is there.
+    Sample(Sample),
+    /// The plant side ended the session (a board that runs a fixed number of periods).
+    End,
+    /// A stop signal came while waiting for the sample.
+    Interrupted,
+}
+
+/// What happens after a closed cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Verdict {
+    /// The run goes on.
+    Go,
+    /// The safe state (zero voltage vector, load machine torque off), and the run stops.
+    SafeState(SafeStateReason),
+}
+
+/// A plant side: where samples come from and where actuations go (see the module
+/// documentation). Every method but [`PlantSide::enter_safe_state`] is on the real-time path:
+/// no allocation, no lock, no blocking call besides the link, the socket and the clock.
+pub trait PlantSide {
+    /// The side's failure (it carries the plant side's own, e.g. the board's silence).
+    type Error: From<PlantProcessError>;
+
+    /// The control period T_s in s.
+    fn period_s(&self) -> f64;
+
+    /// Starts cycle `k` (the index after the last sample; a board's MEAS says its own) and
+    /// gives its sample; an emulator has it at once, a board's arrives (waited for as long
+    /// as the side allows, watching `link`).
+    fn begin<L: PlantLink>(&mut self, k: u64, link: &mut L) -> Result<Begin, Self::Error>;
+
+    /// Closes cycle `seq` now that the next one has begun: its timing record and what
+    /// happens next. `controller_gone`: no actuation came and the controller is known to be
+    /// gone.
+    fn close(&mut self, seq: u64, controller_gone: bool) -> (CycleTiming, Verdict);
+
+    /// Time kept free before the end of the period after the first wait for the actuation
+    /// (realtime), for what the side still does in the period: the emulator simulates it, the
+    /// bridge sends the ACT in time for the board's update instant.
+    fn answer_reserve_ns(&self) -> u64;
+
+    /// Runs period `k` on the plant side (the emulator simulates it with actuation k-1, eq.
+    /// 11; a board runs it on its own): `speed_ref_rad_s` is the load machine's speed
+    /// reference of the period.
+    fn advance(&mut self, speed_ref_rad_s: f64);
+
+    /// Hands actuation `seq` (`None`: none in time) for period `seq + 1` to the plant side;
+    /// `t_sample_ns` is when sample `seq` was published (or arrived), `setpoint` its setpoint.
+    fn commit<L: PlantLink>(
+        &mut self,
+        seq: u64,
+        t_sample_ns: u64,
+        setpoint: &Setpoint,
+        received: Option<Received>,
+        link: &mut L,
+    ) -> Result<(), Self::Error>;
+
+    /// Enters the safe state after cycle `seq` for `reason` and returns the error that stops
+    /// the run (off the real-time path: it may allocate).
+    fn enter_safe_state<L: PlantLink>(
+        &mut self,
+        seq: u64,
+        reason: SafeStateReason,
+        link: &mut L,
+        pacing: &mut Pacing,
+    ) -> Self::Error;
+
+    /// Fills the side's counters into the report at the end of the run.
+    fn finish(&mut self, report: &mut PlantReport, pacing: &Pacing);
+}
+
+/// Runs the plant-side cycle (see the module documentation) of `side` over `link`, paced by
+/// `pacing`, for `cycles` cycles, after the link is connected.
+pub fn run_cycle<S: PlantSide, L: PlantLink>(
+    setup: &ProcessSetup,
+    side: &mut S,
+    link: &mut L,
+    pacing: &mut Pacing,
+    cycles: u64,
+) -> Result<PlantReport, S::Error> {
+    let period_s = side.period_s();
+    let mut report = PlantReport::default();
+    let loop_start_ns = monotonic_now_ns();
+    // The cycle waiting to be closed: its seq, whether its actuation came, whether the
+    // controller was found gone while waiting for it.
+    let mut open: Option<(u64, bool, bool)> = None;
+    let mut next_k = 0;
+    loop {
+        if let Some(clock) = pacing.clock_mut() {
+            clock.wait();
+        }
+        let sample = match side.begin(next_k, link)? {
+            Begin::Sample(sample) => sample,
+            Begin::End => break,
+            Begin::Interrupted => {
+                report.interrupted = true;
+                break;
+            }
+        };
+        if let Some((seq, answered, gone)) = open.take() {
+            // A controller that died without answering: known at once (not only after
+            // `max_consecutive_misses` periods).
+            let gone = gone || (!answered && link.peer_gone());
+            let (mut timing, mut verdict) = side.close(seq, gone);
+            // Exactly one controller drives the machine: a second actuation publisher is a
+            // safe-state cause of its own (whatever actuation arrived is not applied).
+            if let Some(publishers) = link.foreign_actuation_publishers() {
+                timing.flags |= cycle_flags::SAFE_STATE;
+                verdict = Verdict::SafeState(SafeStateReason::ForeignActuationPublisher {
+                    publishers,
+                    pids: link.actuation_publisher_pids(),
+                });
+            }
+            link.publish_timing(&timing)?;
+            if let Verdict::SafeState(reason) = verdict {
+                return Err(side.enter_safe_state(seq, reason, link, pacing));
+            }
+        }
+        let k = sample.seq;
+        if k >= cycles {
+            break;
+        }
+        if link.termination_requested() {
+            report.interrupted = true;
+            break;
+        }
+        if pacing.is_lockstep() && link.hold_for_recorder(k) {
+            report.recorder_holds += 1;
+        }
+        let setpoint = setpoint_at(&setup.scenario, k, period_s);
+        let t_sample_ns = sample.arrived_ns.unwrap_or_else(monotonic_now_ns);
+        let mut measurement = sample.measurement;
+        if !pacing.is_lockstep() {
+            // The controller and the deadline monitor work on the host's clock; in lockstep
+            // the measurement carries the simulated time.
+            measurement.t_sample_ns = t_sample_ns;
+        }
+        link.publish_sample(&setpoint, sample.truth.as_ref(), &measurement)?;
+        report.cycles = report.cycles.max(k + 1);
+        let mut gone = false;
+        let received = match pacing {
+            Pacing::Periodic(clock) => {
+                let end_ns = clock.next_deadline_ns();
+                // Actuation k first, so that one arriving in time is timestamped on arrival,
+                // not after the plant side's own work; then the period, then the rest.
+                let mut received =
+                    link.wait_actuation(k, end_ns.saturating_sub(side.answer_reserve_ns()))?;
+                side.advance(setpoint.speed_ref_rad_s);
+                if received.is_none() {
+                    received = link.wait_actuation(k, end_ns)?;
+                }
+                received
+            }
+            Pacing::External { period_ns } => {
+                let end_ns = t_sample_ns.saturating_add(*period_ns);
+                let received =
+                    link.wait_actuation(k, end_ns.saturating_sub(side.answer_reserve_ns()))?;
+                side.advance(setpoint.speed_ref_rad_s);
+                received
+            }
+            Pacing::Lockstep => {
+                // The plant side's period overlaps the controller's computation.
+                side.advance(setpoint.speed_ref_rad_s);
+                match wait_lockstep(link, k)? {
+                    LockstepWait::Received(r) => Some(r),
+                    LockstepWait::Gone => {
+                        gone = true;
+                        None
+                    }
+                    LockstepWait::Interrupted => {
+                        report.interrupted = true;
+                        break;
+                    }
+                }
+            }
+        };
+        let answered = received.is_some();
+        side.commit(k, t_sample_ns, &setpoint, received, link)?;
+        open = Some((k, answered, gone));
+        next_k = k + 1;
+    }
+    side.finish(&mut report, pacing);
+    report.loop_s = monotonic_now_ns().saturating_sub(loop_start_ns) as f64 * 1e-9;
+    Ok(report)
+}
+
+/// Outcome of a lockstep wait.
+enum LockstepWait {
+    Received(Received),
+    Gone,
+    Interrupted,
+}
+
+/// Waits for actuation `seq` as long as the controller lives and answers within
+/// [`LOCKSTEP_ANSWER_TIMEOUT`].
+fn wait_lockstep(link: &mut impl PlantLink, seq: u64) -> Result<LockstepWait, PlantProcessError> {
+    let start_ns = monotonic_now_ns();
+    let timeout_ns = LOCKSTEP_ANSWER_TIMEOUT.as_nanos() as u64;
+    loop {
+        let slice_end = monotonic_now_ns().saturating_add(LOCKSTEP_SLICE_NS);
+        if let Some(r) = link.wait_actuation(seq, slice_end)? {
+            return Ok(LockstepWait::Received(r));
+        }
+        // A dead controller first: a stop signal may follow its death.
+        if link.peer_gone() || monotonic_now_ns().saturating_sub(start_ns) > timeout_ns {
+            return Ok(LockstepWait::Gone);
+        }
+        if link.termination_requested() {
+            return Ok(LockstepWait::Interrupted);
+        }
+    }
+}
+
+/// The emulator as the plant side of the process set: the [`Emulator`] (the same one
+/// `simulate` steps) and the deadline monitor, which decides what is applied over the next
+/// period (eq. 11; the miss policy; the safe state).
+pub struct EmulatorSide {
+    emulator: Emulator,
+    monitor: DeadlineMonitor,
+    /// Actuation k, when it came, for closing cycle k.
+    received: Option<Received>,
+    /// When sample k was published, for closing cycle k.
+    t_sample_ns: u64,
+    /// Decaying peak of the measured period simulation time (realtime answer window).
+    step_peak_ns: u64,
+    /// The speed reference of the scenario (the safe state's periods).
+    speed_ref_rad_s: f64,
+}
+
+impl EmulatorSide {
+    /// The emulator side of `plant` (at its start) for `setup`'s run, paced by `pacing`.
+    pub fn new(setup: &ProcessSetup, plant: Plant, pacing: &Pacing) -> Self {
+        let run = &setup.config.run;
+        Self {
+            emulator: Emulator::new(plant),
+            monitor: DeadlineMonitor::new(
+                pacing.budget_ns(setup),
+                run.miss_policy,
+                run.max_consecutive_misses,
+            ),
+            received: None,
+            t_sample_ns: 0,
+            step_peak_ns: 0,
+            speed_ref_rad_s: setup.scenario.speed_ref_rad_s,
+        }
+    }
+}
+
+impl PlantSide for EmulatorSide {
+    type Error = PlantProcessError;
+
+    fn period_s(&self) -> f64 {
+        self.emulator.plant().period_s()
+    }
+
+    fn begin<L: PlantLink>(&mut self, _k: u64, _link: &mut L) -> Result<Begin, Self::Error> {
+        let measurement = *self.emulator.measurement();
+        Ok(Begin::Sample(Sample {
+            seq: measurement.seq,
+            measurement,
+            truth: Some(*self.emulator.truth()),
+            arrived_ns: None,
+        }))
+    }
+
+    fn close(&mut self, seq: u64, controller_gone: bool) -> (CycleTiming, Verdict) {
+        let (timing, apply) =
+            self.monitor
+                .close_cycle(seq, self.t_sample_ns, self.received.take(), controller_gone);
+        let verdict = match apply {
+            Apply::Fresh(a) => {
+                self.emulator.apply(a);
+                Verdict::Go
+            }
+            Apply::Hold => Verdict::Go,
+            Apply::Zero => {
+                self.emulator.apply_zero();
+                Verdict::Go
+            }
+            Apply::SafeState => Verdict::SafeState(SafeStateReason::Monitor(
+                self.monitor
+                    .safe_state()
+                    .unwrap_or(SafeStateCause::ControllerGone),
+            )),
+        };
+        (timing, verdict)
+    }
+
+    /// Twice the decayed peak of the period simulation time plus
+    /// [`STEP_RESERVE_MARGIN_NS`]: the step (about 7 us average VSI, more with the switching
+    /// model) then still ends before the deadline, and a host stall during one step shrinks
+    /// the window only for the next few dozen periods.
+    fn answer_reserve_ns(&self) -> u64 {
+        self.step_peak_ns
+            .saturating_mul(2)
+            .saturating_add(STEP_RESERVE_MARGIN_NS)
+    }
+
+    fn advance(&mut self, speed_ref_rad_s: f64) {
+        let start_ns = monotonic_now_ns();
+        self.emulator.advance(speed_ref_rad_s);
+        let step_ns = monotonic_now_ns().saturating_sub(start_ns);
+        // A peak that follows a longer step at once and otherwise decays by 1/64 per period
+        // (a host stall during one step is forgotten within a few hundred periods).
+        self.step_peak_ns = step_ns.max(self.step_peak_ns - self.step_peak_ns / 64);
+    }
+
+    fn commit<L: PlantLink>(
+        &mut self,
+        _seq: u64,
+        t_sample_ns: u64,
+        _setpoint: &Setpoint,
+        received: Option<Received>,
+        _link: &mut L,
+    ) -> Result<(), Self::Error> {
+        self.t_sample_ns = t_sample_ns;
+        self.received = received;
+        Ok(())
+    }
+
+    /// The load machine's torque off and the zero voltage vector on the RSM for
+    /// [`SAFE_STATE_DURATION_S`] (at least one period; realtime: paced by the clock),
+    /// publishing the truth at its start and after every period so the recording shows the
+    /// torque falling.
+    fn enter_safe_state<L: PlantLink>(
+        &mut self,
+        seq: u64,
+        reason: SafeStateReason,
+        link: &mut L,
+        pacing: &mut Pacing,
+    ) -> Self::Error {
+        if let SafeStateReason::Monitor(cause) = reason {
+            link.on_safe_state(cause);
+        }
+        self.emulator.enter_safe_state();
+        let periods = ((SAFE_STATE_DURATION_S / self.period_s()).ceil() as u64).max(1);
+        let result = (|| {
+            link.publish_truth(self.emulator.truth())?;
+            for _ in 0..periods {
+                self.emulator.advance(self.speed_ref_rad_s);
+                link.publish_truth(self.emulator.truth())?;
+                if let Some(clock) = pacing.clock_mut() {
+                    clock.wait();
+                }
+            }
+            Ok::<_, PlantProcessError>(())
+        })();
+        match result {
+            Ok(()) => PlantProcessError::SafeState {
+                seq,
+                cause: reason,
+                periods,
+                torque_load_nm: self.emulator.truth().torque_load_nm,
+            },
+            Err(e) => e,
+        }
+    }
+
+    fn finish(&mut self, report: &mut PlantReport, pacing: &Pacing) {
+        report.deadline_misses = self.monitor.deadline_misses();
+        report.fallback_periods = self.monitor.fallback_periods();
+        report.overruns = match pacing {
+            Pacing::Periodic(clock) => clock.overruns(),
+            _ => 0,
+        };
+    }
+}
