@@ -78,10 +78,10 @@ impl Section<'_> {
         self.real(name, value, RealRange::NonNegative { max: hi });
     }
 
-    /// [`Self::positive`] for each element, keyed `name[i]`.
-    pub(crate) fn positive_each(&mut self, name: &str, values: &[f64], hi: f64) {
+    /// [`Self::real`] for each element, keyed `name[i]`.
+    pub(crate) fn real_each(&mut self, name: &str, values: &[f64], range: RealRange) {
         for (i, &value) in values.iter().enumerate() {
-            self.positive(&format!("{name}[{i}]"), value, hi);
+            self.real(&format!("{name}[{i}]"), value, range);
         }
     }
 

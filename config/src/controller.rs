@@ -137,11 +137,14 @@ impl Default for NmpcConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EkfConfig {
-    /// Diagonal of the process-noise covariance W, each in (0, 1e12]. Default [1e-2, 1e-2, 1e4, 1e4].
+    /// Diagonal of the process-noise covariance W, each in (0, 1e12]
+    /// ([`EkfConfig::COVARIANCE_DIAG`]). Default [1e-2, 1e-2, 1e4, 1e4].
     pub process_noise_diag: [f64; 4],
-    /// Diagonal of the measurement-noise covariance V (flux pseudo-measurement), each in (0, 1e12]. Default [2, 2].
+    /// Diagonal of the measurement-noise covariance V (flux pseudo-measurement), each in
+    /// (0, 1e12] ([`EkfConfig::COVARIANCE_DIAG`]). Default [2, 2].
     pub measurement_noise_diag: [f64; 2],
-    /// Diagonal of the initial covariance P0, each in (0, 1e12]. Default = W.
+    /// Diagonal of the initial covariance P0, each in (0, 1e12] ([`EkfConfig::COVARIANCE_DIAG`]).
+    /// Default = W.
     pub initial_covariance_diag: [f64; 4],
     /// Predict to the instant the new voltage starts (one period later, eq. 11) instead of
     /// the sampling instant. Default `false` (authors: not compensated).
@@ -164,11 +167,13 @@ impl Default for EkfConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PiConfig {
-    /// Closed-loop bandwidth omega_c in rad/s, in (0, 1e5]. Default 500 (1000 halved).
+    /// Closed-loop bandwidth omega_c in rad/s, in (0, 1e5] ([`PiConfig::BANDWIDTH_RAD_S`]).
+    /// Default 500 (1000 halved).
     pub bandwidth_rad_s: f64,
-    /// Integral gain in V/(A s), in [0, 1e7]. Default 225 (= 500 * 0.45).
+    /// Integral gain in V/(A s), in [0, 1e7] ([`PiConfig::INTEGRAL_GAIN_V_PER_A_S`]). Default 225 (= 500 * 0.45).
     pub integral_gain_v_per_a_s: f64,
-    /// Stator resistance of the PI's design in ohm, in (0, 100]. Default 0.45.
+    /// Stator resistance of the PI's design in ohm, in (0, 100]
+    /// ([`PiConfig::STATOR_RESISTANCE_OHM`]). Default 0.45.
     pub stator_resistance_ohm: f64,
 }
 
@@ -186,11 +191,13 @@ impl Default for PiConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ReferencesConfig {
-    /// Points of the MTPA table, in 3..=10001. Default 41.
+    /// Points of the MTPA table, in 3..=10001 ([`ReferencesConfig::MTPA_POINTS`]). Default 41.
     pub mtpa_points: usize,
-    /// The MTPA table spans [-max, max] in N m, in (0, 1e4]. Default 72.21.
+    /// The MTPA table spans [-max, max] in N m, in (0, 1e4]
+    /// ([`ReferencesConfig::MTPA_MAX_TORQUE_NM`]). Default 72.21.
     pub mtpa_max_torque_nm: f64,
-    /// Filter of the speed the controller uses, in s, in [0, 10]. Default 0 (the exact
+    /// Filter of the speed the controller uses, in s, in [0, 10]
+    /// ([`ReferencesConfig::SPEED_FILTER_TIME_CONSTANT_S`]). Default 0 (the exact
     /// encoder speed, as the authors).
     pub speed_filter_time_constant_s: f64,
 }
@@ -215,29 +222,59 @@ impl ControllerConfig {
         );
         self.nmpc.check(checker);
         self.ekf.check(checker);
+        self.pi.check(checker);
+        self.references.check(checker);
+    }
+}
+
+impl PiConfig {
+    /// Valid `bandwidth_rad_s`.
+    pub const BANDWIDTH_RAD_S: RealRange = RealRange::Positive { max: 1e5 };
+    /// Valid `integral_gain_v_per_a_s`.
+    pub const INTEGRAL_GAIN_V_PER_A_S: RealRange = RealRange::NonNegative { max: 1e7 };
+    /// Valid `stator_resistance_ohm`.
+    pub const STATOR_RESISTANCE_OHM: RealRange = RealRange::Positive { max: 100.0 };
+
+    fn check(&self, checker: &mut Checker) {
         let mut s = checker.section("controller.pi");
-        s.positive("bandwidth_rad_s", self.pi.bandwidth_rad_s, 1e5);
-        s.non_negative(
+        s.real(
+            "bandwidth_rad_s",
+            self.bandwidth_rad_s,
+            Self::BANDWIDTH_RAD_S,
+        );
+        s.real(
             "integral_gain_v_per_a_s",
-            self.pi.integral_gain_v_per_a_s,
-            1e7,
+            self.integral_gain_v_per_a_s,
+            Self::INTEGRAL_GAIN_V_PER_A_S,
         );
-        s.positive(
+        s.real(
             "stator_resistance_ohm",
-            self.pi.stator_resistance_ohm,
-            100.0,
+            self.stator_resistance_ohm,
+            Self::STATOR_RESISTANCE_OHM,
         );
+    }
+}
+
+impl ReferencesConfig {
+    /// Valid `mtpa_points`.
+    pub const MTPA_POINTS: IntRange = IntRange::new(3, 10001);
+    /// Valid `mtpa_max_torque_nm`.
+    pub const MTPA_MAX_TORQUE_NM: RealRange = RealRange::Positive { max: 1e4 };
+    /// Valid `speed_filter_time_constant_s`.
+    pub const SPEED_FILTER_TIME_CONSTANT_S: RealRange = RealRange::NonNegative { max: 10.0 };
+
+    fn check(&self, checker: &mut Checker) {
         let mut s = checker.section("controller.references");
-        s.int_range("mtpa_points", self.references.mtpa_points as u64, 3, 10001);
-        s.positive(
+        s.integer("mtpa_points", self.mtpa_points as u64, Self::MTPA_POINTS);
+        s.real(
             "mtpa_max_torque_nm",
-            self.references.mtpa_max_torque_nm,
-            1e4,
+            self.mtpa_max_torque_nm,
+            Self::MTPA_MAX_TORQUE_NM,
         );
-        s.non_negative(
+        s.real(
             "speed_filter_time_constant_s",
-            self.references.speed_filter_time_constant_s,
-            10.0,
+            self.speed_filter_time_constant_s,
+            Self::SPEED_FILTER_TIME_CONSTANT_S,
         );
     }
 }
@@ -338,14 +375,26 @@ impl NmpcConfig {
 }
 
 impl EkfConfig {
+    /// Valid entries of `process_noise_diag`, `measurement_noise_diag` and
+    /// `initial_covariance_diag`.
+    pub const COVARIANCE_DIAG: RealRange = RealRange::Positive { max: 1e12 };
+
     fn check(&self, checker: &mut Checker) {
         let mut s = checker.section("controller.ekf");
-        s.positive_each("process_noise_diag", &self.process_noise_diag, 1e12);
-        s.positive_each("measurement_noise_diag", &self.measurement_noise_diag, 1e12);
-        s.positive_each(
+        s.real_each(
+            "process_noise_diag",
+            &self.process_noise_diag,
+            Self::COVARIANCE_DIAG,
+        );
+        s.real_each(
+            "measurement_noise_diag",
+            &self.measurement_noise_diag,
+            Self::COVARIANCE_DIAG,
+        );
+        s.real_each(
             "initial_covariance_diag",
             &self.initial_covariance_diag,
-            1e12,
+            Self::COVARIANCE_DIAG,
         );
     }
 }

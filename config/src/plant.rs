@@ -4,6 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::check::Checker;
+use crate::range::RealRange;
 
 /// Model of the two-level voltage-source inverter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -58,7 +59,7 @@ pub struct PlantConfig {
     pub vsi: VsiModel,
     /// Flux-map interpolation. Default `bilinear` (as the authors).
     pub flux_interpolation: FluxInterpolation,
-    /// Fixed integration step in s, in (0, 1e-3]; must divide the PWM period 1/`run.rate_hz`
+    /// Fixed integration step in s, in (0, 1e-3] ([`PlantConfig::INTERNAL_STEP_S`]); must divide the PWM period 1/`run.rate_hz`
     /// into a whole number of steps, or be at least the period (one step per period). The
     /// plant splits every interval of constant inverter state into equal steps of at most
     /// this (the switching model's switching instants stay exact). Default 250e-6 (one step
@@ -71,7 +72,7 @@ pub struct PlantConfig {
     /// Integrator of the fixed step. Default `dormand_prince5` (see `internal_step_s`); the
     /// authors' is `bogacki_shampine` (ode3) at 1e-5.
     pub integrator: Integrator,
-    /// Inverter dead time in s, in [0, 1e-4] and below half the PWM period. Default 0 (authors: none).
+    /// Inverter dead time in s, in [0, 1e-4] ([`PlantConfig::DEAD_TIME_S`]) and below half the PWM period. Default 0 (authors: none).
     pub dead_time_s: f64,
     /// Integrate the energy meters (time integrals of the supply, inverter, copper-loss and
     /// mechanical power flows) with the state, for power-balance checks. They do not feed
@@ -115,14 +116,14 @@ pub struct DcLinkConfig {
     /// capacitor fed from `supply_voltage_v` through `source_resistance_ohm`, loaded by
     /// both inverters. Default `true`.
     pub ideal: bool,
-    /// Supply (source) voltage in V, in (0, 2000]. Default 556.
+    /// Supply (source) voltage in V, in (0, 2000] ([`DcLinkConfig::SUPPLY_VOLTAGE_V`]). Default 556.
     pub supply_voltage_v: f64,
-    /// DC-link capacitance in F, in (0, 10]. Default 1.1e-3 (an assumption for a 22 kW
+    /// DC-link capacitance in F, in (0, 10] ([`DcLinkConfig::CAPACITANCE_F`]). Default 1.1e-3 (an assumption for a 22 kW
     /// back-to-back pair; the authors do not model it). Used when `ideal = false`.
     pub capacitance_f: f64,
-    /// Source resistance in ohm, in (0, 1000]. Default 0.5 (an assumption). Used when `ideal = false`.
+    /// Source resistance in ohm, in (0, 1000] ([`DcLinkConfig::SOURCE_RESISTANCE_OHM`]). Default 0.5 (an assumption). Used when `ideal = false`.
     pub source_resistance_ohm: f64,
-    /// Capacitor voltage at t = 0 in V, in [0, 2000]. Default 556. Used when `ideal = false`.
+    /// Capacitor voltage at t = 0 in V, in [0, 2000] ([`DcLinkConfig::INITIAL_VOLTAGE_V`]). Default 556. Used when `ideal = false`.
     pub initial_voltage_v: f64,
 }
 
@@ -140,19 +141,21 @@ impl Default for DcLinkConfig {
 
 /// `[plant.load_machine]`: the PMSM's control (authors §3.6). Its electrical parameters
 /// come from the machine data file. All filters are Tustin first-order with one sample of
-/// output delay, time constant 0 = no filter.
+/// output delay, time constant 0 = no filter; each time constant in
+/// [`LoadMachineConfig::FILTER_TIME_CONSTANT_S`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LoadMachineConfig {
-    /// Current PI proportional gain in V/A, in (0, 1e4]. Default 6.7.
+    /// Current PI proportional gain in V/A, in (0, 1e4] ([`LoadMachineConfig::CURRENT_KP_V_PER_A`]). Default 6.7.
     pub current_kp_v_per_a: f64,
-    /// Current PI integral gain in V/(A s), in [0, 1e7]. Default 300.
+    /// Current PI integral gain in V/(A s), in [0, 1e7] ([`LoadMachineConfig::CURRENT_KI_V_PER_A_S`]). Default 300.
     pub current_ki_v_per_a_s: f64,
-    /// Speed PI proportional gain in A s/rad (q current per mechanical speed error), in (0, 1e4]. Default 1.54.
+    /// Speed PI proportional gain in A s/rad (q current per mechanical speed error), in (0, 1e4]
+    /// ([`LoadMachineConfig::SPEED_KP_A_S_PER_RAD`]). Default 1.54.
     pub speed_kp_a_s_per_rad: f64,
-    /// Speed PI integral gain in A/rad, in [0, 1e7]. Default 15.4.
+    /// Speed PI integral gain in A/rad, in [0, 1e7] ([`LoadMachineConfig::SPEED_KI_A_PER_RAD`]). Default 15.4.
     pub speed_ki_a_per_rad: f64,
-    /// Limit of the q-current reference in A, in (0, 1e4]. Default 56 (1.2 x rated 46.67 A).
+    /// Limit of the q-current reference in A, in (0, 1e4] ([`LoadMachineConfig::Q_CURRENT_LIMIT_A`]). Default 56 (1.2 x rated 46.67 A).
     pub q_current_limit_a: f64,
     /// Speed-reference filter time constant in s, in [0, 10]. Default 0.025 (LPF1).
     pub speed_ref_filter_time_constant_s: f64,
@@ -165,7 +168,8 @@ pub struct LoadMachineConfig {
     pub speed_feedback_filter_time_constant_s: f64,
     /// Filter of the feed-forward electrical speed (LPF3, after LPF4) in s, in [0, 10]. Default 0.0025.
     pub feedforward_speed_filter_time_constant_s: f64,
-    /// Saturation of each dq component of the feed-forward voltage in V, in (0, 1e4]. Default 350.
+    /// Saturation of each dq component of the feed-forward voltage in V, in (0, 1e4]
+    /// ([`LoadMachineConfig::FEEDFORWARD_VOLTAGE_LIMIT_V`]). Default 350.
     pub feedforward_voltage_limit_v: f64,
     /// Load-torque feed-forward from the shaft torque sensor (the bench's DR2212): when
     /// `true` the q-current reference gets `-m_rsm_measured / k_t` added (`k_t = 3/2 n_p
@@ -206,7 +210,7 @@ pub struct ShaftConfig {
     /// Apply the coupled friction table of the machine data file. Default `false` (authors:
     /// friction disabled).
     pub friction: bool,
-    /// Total inertia in kg m^2, in (0, 100]. Absent (default): the machine data file's
+    /// Total inertia in kg m^2, in (0, 100] ([`ShaftConfig::TOTAL_INERTIA_KG_M2`]). Absent (default): the machine data file's
     /// `shaft.total_inertia_kg_m2` (0.0352 = 0.0189 + 0.0163).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub total_inertia_kg_m2: Option<f64>,
@@ -272,11 +276,20 @@ impl PlantConfig {
         }
     }
 
+    /// Valid `internal_step_s` (it must also divide the PWM period, see the field).
+    pub const INTERNAL_STEP_S: RealRange = RealRange::Positive { max: 1e-3 };
+    /// Valid `dead_time_s` (it must also be below half the PWM period).
+    pub const DEAD_TIME_S: RealRange = RealRange::NonNegative { max: 1e-4 };
+
     /// Range checks of `[plant]` and its subsections; `pwm_period_s` = 1/`run.rate_hz`.
     pub(crate) fn check(&self, checker: &mut Checker, pwm_period_s: f64) {
         let mut s = checker.section("plant");
-        s.positive("internal_step_s", self.internal_step_s, 1e-3);
-        s.non_negative("dead_time_s", self.dead_time_s, 1e-4);
+        s.real(
+            "internal_step_s",
+            self.internal_step_s,
+            Self::INTERNAL_STEP_S,
+        );
+        s.real("dead_time_s", self.dead_time_s, Self::DEAD_TIME_S);
         if pwm_period_s.is_finite() && pwm_period_s > 0.0 {
             let steps = pwm_period_s / self.internal_step_s;
             // A step of at least the period is one step per period.
@@ -310,23 +323,79 @@ impl PlantConfig {
 }
 
 impl DcLinkConfig {
+    /// Valid `supply_voltage_v`.
+    pub const SUPPLY_VOLTAGE_V: RealRange = RealRange::Positive { max: 2000.0 };
+    /// Valid `capacitance_f`.
+    pub const CAPACITANCE_F: RealRange = RealRange::Positive { max: 10.0 };
+    /// Valid `source_resistance_ohm`.
+    pub const SOURCE_RESISTANCE_OHM: RealRange = RealRange::Positive { max: 1000.0 };
+    /// Valid `initial_voltage_v`.
+    pub const INITIAL_VOLTAGE_V: RealRange = RealRange::NonNegative { max: 2000.0 };
+
     fn check(&self, checker: &mut Checker) {
         let mut s = checker.section("plant.dc_link");
-        s.positive("supply_voltage_v", self.supply_voltage_v, 2000.0);
-        s.positive("capacitance_f", self.capacitance_f, 10.0);
-        s.positive("source_resistance_ohm", self.source_resistance_ohm, 1000.0);
-        s.non_negative("initial_voltage_v", self.initial_voltage_v, 2000.0);
+        s.real(
+            "supply_voltage_v",
+            self.supply_voltage_v,
+            Self::SUPPLY_VOLTAGE_V,
+        );
+        s.real("capacitance_f", self.capacitance_f, Self::CAPACITANCE_F);
+        s.real(
+            "source_resistance_ohm",
+            self.source_resistance_ohm,
+            Self::SOURCE_RESISTANCE_OHM,
+        );
+        s.real(
+            "initial_voltage_v",
+            self.initial_voltage_v,
+            Self::INITIAL_VOLTAGE_V,
+        );
     }
 }
 
 impl LoadMachineConfig {
+    /// Valid `current_kp_v_per_a`.
+    pub const CURRENT_KP_V_PER_A: RealRange = RealRange::Positive { max: 1e4 };
+    /// Valid `current_ki_v_per_a_s`.
+    pub const CURRENT_KI_V_PER_A_S: RealRange = RealRange::NonNegative { max: 1e7 };
+    /// Valid `speed_kp_a_s_per_rad`.
+    pub const SPEED_KP_A_S_PER_RAD: RealRange = RealRange::Positive { max: 1e4 };
+    /// Valid `speed_ki_a_per_rad`.
+    pub const SPEED_KI_A_PER_RAD: RealRange = RealRange::NonNegative { max: 1e7 };
+    /// Valid `q_current_limit_a`.
+    pub const Q_CURRENT_LIMIT_A: RealRange = RealRange::Positive { max: 1e4 };
+    /// Valid time constant of each filter (the `*_filter_time_constant_s` keys).
+    pub const FILTER_TIME_CONSTANT_S: RealRange = RealRange::NonNegative { max: 10.0 };
+    /// Valid `feedforward_voltage_limit_v`.
+    pub const FEEDFORWARD_VOLTAGE_LIMIT_V: RealRange = RealRange::Positive { max: 1e4 };
+
     fn check(&self, checker: &mut Checker) {
         let mut s = checker.section("plant.load_machine");
-        s.positive("current_kp_v_per_a", self.current_kp_v_per_a, 1e4);
-        s.non_negative("current_ki_v_per_a_s", self.current_ki_v_per_a_s, 1e7);
-        s.positive("speed_kp_a_s_per_rad", self.speed_kp_a_s_per_rad, 1e4);
-        s.non_negative("speed_ki_a_per_rad", self.speed_ki_a_per_rad, 1e7);
-        s.positive("q_current_limit_a", self.q_current_limit_a, 1e4);
+        s.real(
+            "current_kp_v_per_a",
+            self.current_kp_v_per_a,
+            Self::CURRENT_KP_V_PER_A,
+        );
+        s.real(
+            "current_ki_v_per_a_s",
+            self.current_ki_v_per_a_s,
+            Self::CURRENT_KI_V_PER_A_S,
+        );
+        s.real(
+            "speed_kp_a_s_per_rad",
+            self.speed_kp_a_s_per_rad,
+            Self::SPEED_KP_A_S_PER_RAD,
+        );
+        s.real(
+            "speed_ki_a_per_rad",
+            self.speed_ki_a_per_rad,
+            Self::SPEED_KI_A_PER_RAD,
+        );
+        s.real(
+            "q_current_limit_a",
+            self.q_current_limit_a,
+            Self::Q_CURRENT_LIMIT_A,
+        );
         for (name, value) in [
             (
                 "speed_ref_filter_time_constant_s",
@@ -349,22 +418,27 @@ impl LoadMachineConfig {
                 self.torque_feedforward_filter_time_constant_s,
             ),
         ] {
-            s.non_negative(name, value, 10.0);
+            s.real(name, value, Self::FILTER_TIME_CONSTANT_S);
         }
-        s.positive(
+        s.real(
             "feedforward_voltage_limit_v",
             self.feedforward_voltage_limit_v,
-            1e4,
+            Self::FEEDFORWARD_VOLTAGE_LIMIT_V,
         );
     }
 }
 
 impl ShaftConfig {
+    /// Valid `total_inertia_kg_m2`.
+    pub const TOTAL_INERTIA_KG_M2: RealRange = RealRange::Positive { max: 100.0 };
+
     fn check(&self, checker: &mut Checker) {
         if let Some(inertia) = self.total_inertia_kg_m2 {
-            checker
-                .section("plant.shaft")
-                .positive("total_inertia_kg_m2", inertia, 100.0);
+            checker.section("plant.shaft").real(
+                "total_inertia_kg_m2",
+                inertia,
+                Self::TOTAL_INERTIA_KG_M2,
+            );
         }
     }
 }

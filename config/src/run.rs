@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use crate::check::Checker;
+use crate::range::RealRange;
 
 /// How the plant paces the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -62,7 +63,8 @@ pub enum Placement {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunConfig {
-    /// Control and PWM rate in Hz, in (0, 1e5]. Default 4000 (T_s = 250 us).
+    /// Control and PWM rate in Hz, in (0, 1e5] ([`RunConfig::RATE_HZ`]). Default 4000
+    /// (T_s = 250 us).
     pub rate_hz: f64,
     /// `realtime` (default) or `lockstep`.
     pub mode: RunMode,
@@ -280,10 +282,17 @@ impl Default for RecordingConfig {
 }
 
 impl RunConfig {
+    /// Valid `rate_hz`.
+    pub const RATE_HZ: RealRange = RealRange::Positive { max: 1e5 };
+    /// Valid sampling period 1/`rate_hz` in s as the consumers take it (PI, speed filter):
+    /// finite and > 0. Not a key: a `rate_hz` within [`Self::RATE_HZ`] gives a period of at
+    /// least 1e-5 s; a period built in code needs only this.
+    pub const PERIOD_S: RealRange = RealRange::Positive { max: f64::MAX };
+
     /// Range checks of `[run]` and its subsections.
     pub(crate) fn check(&self, checker: &mut Checker) {
         let mut s = checker.section("run");
-        s.positive("rate_hz", self.rate_hz, 1e5);
+        s.real("rate_hz", self.rate_hz, Self::RATE_HZ);
         let period_s = self.period_s();
         let period_known = self.rate_hz.is_finite() && self.rate_hz > 0.0;
         if self.scenario.trim().is_empty() {

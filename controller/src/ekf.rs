@@ -40,10 +40,10 @@ use crate::collocation::{Gl2Integrator, StepInputs};
 type Matrix4x2 = SMatrix<f64, 4, 2>;
 
 /// Invalid EKF parameters.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EkfSetupError {
-    /// A covariance diagonal entry is not finite and positive.
-    #[error("controller.ekf.{field}[{index}] = {value}: must be finite and > 0")]
+    /// A covariance diagonal entry is outside [`EkfConfig::COVARIANCE_DIAG`].
+    #[error("controller.ekf.{field}[{index}] = {value}: {reason}")]
     Covariance {
         /// The configuration key.
         field: &'static str,
@@ -51,6 +51,8 @@ pub enum EkfSetupError {
         index: usize,
         /// Its value.
         value: f64,
+        /// What is required (the configuration's reason, e.g. `must be > 0`).
+        reason: String,
     },
 }
 
@@ -107,17 +109,17 @@ impl Ekf {
     /// `integrator` (its step must be the sampling time, its resistance the model's).
     pub fn new(config: &EkfConfig, integrator: Gl2Integrator) -> Result<Self, EkfSetupError> {
         let check = |field: &'static str, values: &[f64]| {
-            values
-                .iter()
-                .enumerate()
-                .find(|(_, v)| !(v.is_finite() && **v > 0.0))
-                .map_or(Ok(()), |(index, &value)| {
-                    Err(EkfSetupError::Covariance {
+            for (index, &value) in values.iter().enumerate() {
+                EkfConfig::COVARIANCE_DIAG.check(value).map_err(|reason| {
+                    EkfSetupError::Covariance {
                         field,
                         index,
                         value,
-                    })
-                })
+                        reason,
+                    }
+                })?;
+            }
+            Ok(())
         };
         check("process_noise_diag", &config.process_noise_diag)?;
         check("measurement_noise_diag", &config.measurement_noise_diag)?;

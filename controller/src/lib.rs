@@ -180,7 +180,7 @@ pub fn build_controller(
             let predictor = Gl2Integrator::new(
                 sampling_time_s,
                 model.stator_resistance_ohm,
-                settings.newton,
+                settings.newton(),
             )?;
             let ekf = Ekf::new(&config.controller.ekf, predictor)?;
             let references =

@@ -29,7 +29,7 @@
 use std::time::Instant;
 
 use nalgebra::{Matrix2, Vector2};
-use rsm_config::PiConfig;
+use rsm_config::{PiConfig, RunConfig};
 use rsm_ipc::{Actuation, ControllerState, Measurement, Setpoint, actuation_status};
 use rsm_machine::FluxModel;
 use rsm_machine::fem::{FemFluxMap, FemTables, Interpolation, MachineData};
@@ -43,7 +43,7 @@ use crate::references::{ReferenceGenerator, SpeedFilter, electrical_angle_rad};
 const J: Matrix2<f64> = Matrix2::new(0.0, -1.0, 1.0, 0.0);
 
 /// Invalid PI parameters.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PiSetupError {
     /// A gain, resistance or the sampling time is out of range.
     #[error("PI controller: {field} = {value}: {reason}")]
@@ -52,8 +52,9 @@ pub enum PiSetupError {
         field: &'static str,
         /// Its value.
         value: f64,
-        /// What is required.
-        reason: &'static str,
+        /// What is required: the reason of the key's range in `rsm_config` (the one the
+        /// configuration's message gives, e.g. `must be > 0`).
+        reason: String,
     },
 }
 
@@ -169,7 +170,9 @@ pub struct PiGains {
 }
 
 impl PiGains {
-    /// The gains of `[controller.pi]` at the sampling time `sampling_time_s`.
+    /// The gains of `[controller.pi]` at the sampling time `sampling_time_s`, each checked
+    /// against the range of its key ([`PiConfig::BANDWIDTH_RAD_S`], ...,
+    /// [`RunConfig::PERIOD_S`]).
     pub fn from_config(config: &PiConfig, sampling_time_s: f64) -> Result<Self, PiSetupError> {
         let gains = Self {
             bandwidth_rad_s: config.bandwidth_rad_s,
@@ -181,33 +184,32 @@ impl PiGains {
             (
                 "controller.pi.bandwidth_rad_s",
                 gains.bandwidth_rad_s,
-                false,
+                PiConfig::BANDWIDTH_RAD_S,
             ),
             (
                 "controller.pi.integral_gain_v_per_a_s",
                 gains.integral_gain_v_per_a_s,
-                true,
+                PiConfig::INTEGRAL_GAIN_V_PER_A_S,
             ),
             (
                 "controller.pi.stator_resistance_ohm",
                 gains.stator_resistance_ohm,
-                true,
+                PiConfig::STATOR_RESISTANCE_OHM,
             ),
-            ("run.rate_hz (sampling time)", gains.sampling_time_s, false),
+            (
+                "run.rate_hz (sampling time)",
+                gains.sampling_time_s,
+                RunConfig::PERIOD_S,
+            ),
         ];
-        for (field, value, zero_allowed) in checks {
-            let ok = value.is_finite() && (value > 0.0 || (zero_allowed && value == 0.0));
-            if !ok {
-                return Err(PiSetupError::Parameter {
+        for (field, value, range) in checks {
+            range
+                .check(value)
+                .map_err(|reason| PiSetupError::Parameter {
                     field,
                     value,
-                    reason: if zero_allowed {
-                        "must be finite and >= 0"
-                    } else {
-                        "must be finite and > 0"
-                    },
-                });
-            }
+                    reason,
+                })?;
         }
         Ok(gains)
     }

@@ -33,6 +33,7 @@
 //!   authors: exact and unfiltered, §3.8).
 
 use nalgebra::{Matrix2, Vector2};
+use rsm_config::{ReferencesConfig, RunConfig};
 use rsm_machine::FluxModel;
 use rsm_machine::fem::FemFluxMap;
 use rsm_machine::mtpa::MtpaTable;
@@ -46,7 +47,7 @@ pub fn electrical_angle_rad(pole_pairs: f64, theta_m_rad: f64) -> f64 {
 }
 
 /// Invalid reference or filter parameters.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ReferenceSetupError {
     /// A parameter is out of range.
     #[error("references: {field} = {value}: {reason}")]
@@ -55,8 +56,8 @@ pub enum ReferenceSetupError {
         field: &'static str,
         /// Its value.
         value: f64,
-        /// What is required.
-        reason: &'static str,
+        /// What is required (the configuration's reason, e.g. `must be >= 0`).
+        reason: String,
     },
 }
 
@@ -71,25 +72,32 @@ pub struct SpeedFilter {
 
 impl SpeedFilter {
     /// A filter for `pole_pairs`, sampling time `sampling_time_s` and time constant
-    /// `time_constant_s` (0 = no filter).
+    /// `time_constant_s` (0 = no filter), within
+    /// [`ReferencesConfig::SPEED_FILTER_TIME_CONSTANT_S`] and [`RunConfig::PERIOD_S`].
     pub fn new(
         pole_pairs: f64,
         sampling_time_s: f64,
         time_constant_s: f64,
     ) -> Result<Self, ReferenceSetupError> {
-        if !(time_constant_s.is_finite() && time_constant_s >= 0.0) {
-            return Err(ReferenceSetupError::Parameter {
-                field: "controller.references.speed_filter_time_constant_s",
-                value: time_constant_s,
-                reason: "must be finite and >= 0",
-            });
-        }
-        if !(sampling_time_s.is_finite() && sampling_time_s > 0.0) {
-            return Err(ReferenceSetupError::Parameter {
-                field: "run.rate_hz (sampling time)",
-                value: sampling_time_s,
-                reason: "must be finite and > 0",
-            });
+        for (field, value, range) in [
+            (
+                "controller.references.speed_filter_time_constant_s",
+                time_constant_s,
+                ReferencesConfig::SPEED_FILTER_TIME_CONSTANT_S,
+            ),
+            (
+                "run.rate_hz (sampling time)",
+                sampling_time_s,
+                RunConfig::PERIOD_S,
+            ),
+        ] {
+            range
+                .check(value)
+                .map_err(|reason| ReferenceSetupError::Parameter {
+                    field,
+                    value,
+                    reason,
+                })?;
         }
         let gain = if time_constant_s == 0.0 {
             1.0

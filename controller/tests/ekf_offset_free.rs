@@ -267,7 +267,8 @@ fn invalid_covariance_is_rejected() {
         Err(EkfSetupError::Covariance {
             field: "measurement_noise_diag",
             index: 1,
-            value: 0.0
+            value: 0.0,
+            reason: "must be > 0".to_owned(),
         })
     );
 }

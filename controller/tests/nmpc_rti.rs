@@ -8,8 +8,10 @@ mod qp_support;
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 use nmpc_support::{
     ModelPlant, R_S_OHM, U_DC_V, greybox, params, psi_low, refs_58, refs_at, settings,
+    settings_with_newton_tolerance,
 };
 use qp_support::{StatusClass, clarabel_scaled};
+use rsm_config::NmpcConfig;
 use rsm_controller::collocation::{Gl2Integrator, NewtonSettings, StepInputs};
 use rsm_controller::nmpc::riccati::{lqr_gain, riccati_step};
 use rsm_controller::nmpc::{
@@ -44,8 +46,8 @@ fn lqr_terminal_weight_is_the_lqr_cost_to_go() -> Result<(), Box<dyn std::error:
         let p = rti.terminal_weight();
         let dt = s.interval_s();
         let (a, b) = origin_model(dt);
-        let q = Matrix2::identity() * (dt * s.stage_weight_flux);
-        let r = Matrix2::identity() * (dt * s.stage_weight_voltage);
+        let q = Matrix2::identity() * (dt * s.stage_weight_flux());
+        let r = Matrix2::identity() * (dt * s.stage_weight_voltage());
         let next = riccati_step(&a, &b, &q, &r, &p).expect("step");
         assert!(
             (next - p).amax() <= 1e-12 * p.amax(),
@@ -98,7 +100,7 @@ fn single_shooting(
     p: &NmpcParams,
     refs: &NmpcReferences,
 ) -> (f64, Vec<Vector2<f64>>) {
-    let n = rti.settings().shooting_intervals;
+    let n = rti.settings().shooting_intervals();
     let integ = Gl2Integrator::new(
         rti.settings().interval_s(),
         R_S_OHM,
@@ -140,8 +142,7 @@ fn single_shooting(
 #[test]
 fn rti_converges_to_a_kkt_point_of_eq14() -> Result<(), Box<dyn std::error::Error>> {
     for n in [2, 10, 20] {
-        let mut s = settings(n, 0.0);
-        s.newton.tolerance_wb = 1e-14;
+        let s = settings_with_newton_tolerance(n, 0.0, 1e-14);
         let mut rti = RtiSolver::new(&s, greybox(), R_S_OHM)?;
         let (p, refs, psi0) = (params(), refs_58(), psi_low());
         rti.reset(&psi0, &Vector2::zeros(), &p);
@@ -293,11 +294,13 @@ fn closed_loop_respects_hexagon_and_linearised_disk() -> Result<(), Box<dyn std:
 /// non-finite input is rejected the same way.
 #[test]
 fn failures_give_the_safe_output() -> Result<(), Box<dyn std::error::Error>> {
-    let mut s = settings(10, 250e-6);
-    s.qp = QpSettings {
-        max_iterations: 1,
-        ..QpSettings::default()
-    };
+    let s = settings(10, 250e-6)
+        .to_builder()
+        .qp(QpSettings {
+            max_iterations: 1,
+            ..QpSettings::default()
+        })
+        .build()?;
     let mut rti = RtiSolver::new(&s, greybox(), R_S_OHM)?;
     let (p, refs) = (params(), refs_58());
     // A large previous voltage (outside the disk), then a transient needing many iterations.
@@ -342,40 +345,48 @@ fn constraints_follow_the_measured_dc_link() -> Result<(), Box<dyn std::error::E
     Ok(())
 }
 
+/// Settings outside the configuration's ranges cannot be built (the key and the
+/// configuration's reason in the error); invalid models are the solver's errors.
 #[test]
 fn invalid_settings_and_models_are_errors() {
     let model = greybox();
-    let bad = |s: NmpcSettings| RtiSolver::new(&s, model, R_S_OHM);
-    assert!(matches!(
-        bad(NmpcSettings {
-            shooting_intervals: 0,
-            ..NmpcSettings::default()
-        }),
-        Err(NmpcError::Setting {
-            field: "shooting_intervals",
-            ..
-        })
-    ));
-    assert!(matches!(
-        bad(NmpcSettings {
-            horizon_s: -1.0,
-            ..NmpcSettings::default()
-        }),
-        Err(NmpcError::Setting {
-            field: "horizon_s",
-            ..
-        })
-    ));
-    assert!(matches!(
-        bad(NmpcSettings {
-            terminal: TerminalWeight::Explicit(f64::NAN),
-            ..NmpcSettings::default()
-        }),
-        Err(NmpcError::Setting {
-            field: "terminal_weight_flux",
-            ..
-        })
-    ));
+    let max_n = NmpcConfig::SHOOTING_INTERVALS.max as usize;
+    let cases = [
+        (
+            NmpcSettings::builder().shooting_intervals(0),
+            "shooting_intervals",
+            NmpcConfig::SHOOTING_INTERVALS.check_usize(0).err(),
+        ),
+        (
+            NmpcSettings::builder().shooting_intervals(max_n + 1),
+            "shooting_intervals",
+            NmpcConfig::SHOOTING_INTERVALS.check_usize(max_n + 1).err(),
+        ),
+        (
+            NmpcSettings::builder().horizon_s(-1.0),
+            "horizon_s",
+            NmpcConfig::HORIZON_S.check(-1.0).err(),
+        ),
+        (
+            NmpcSettings::builder().horizon_s(f64::NAN),
+            "horizon_s",
+            NmpcConfig::HORIZON_S.check(f64::NAN).err(),
+        ),
+        (
+            NmpcSettings::builder().terminal(TerminalWeight::Explicit(f64::NAN)),
+            "terminal_weight_flux",
+            NmpcConfig::TERMINAL_WEIGHT_FLUX.check(f64::NAN).err(),
+        ),
+    ];
+    for (builder, key, expected) in cases {
+        match builder.build() {
+            Err(NmpcError::Setting { field, reason, .. }) => {
+                assert_eq!(field, key);
+                assert_eq!(Some(reason), expected, "{key}");
+            }
+            other => panic!("{key}: {other:?}"),
+        }
+    }
     assert!(matches!(
         RtiSolver::new(&NmpcSettings::default(), model, -0.4),
         Err(NmpcError::Integrator(_))
@@ -386,10 +397,10 @@ fn invalid_settings_and_models_are_errors() {
     };
     assert!(RtiSolver::new(&NmpcSettings::default(), broken, R_S_OHM).is_err());
     // An explicit terminal weight is used as given.
-    let s = NmpcSettings {
-        terminal: TerminalWeight::Explicit(87.0),
-        ..NmpcSettings::default()
-    };
+    let s = NmpcSettings::builder()
+        .terminal(TerminalWeight::Explicit(87.0))
+        .build()
+        .expect("explicit W_N in range");
     let rti = RtiSolver::new(&s, model, R_S_OHM).expect("explicit W_N");
     assert_eq!(rti.terminal_weight(), Matrix2::identity() * 87.0);
 }
@@ -425,8 +436,7 @@ fn feedback_requires_a_fresh_preparation() -> Result<(), Box<dyn std::error::Err
 /// difference first order: the insertion is exact only in the defects.
 #[test]
 fn parameter_changes_enter_the_feedback_to_first_order() -> Result<(), Box<dyn std::error::Error>> {
-    let mut s = settings(10, 0.0);
-    s.newton.tolerance_wb = 1e-14;
+    let s = settings_with_newton_tolerance(10, 0.0, 1e-14);
     let i_ss = Vector2::new(10.0, 20.0);
     let refs = refs_at(&i_ss);
     let p = params();

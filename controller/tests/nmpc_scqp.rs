@@ -6,7 +6,9 @@
 mod nmpc_support;
 
 use nalgebra::{DMatrix, DVector, Vector2};
-use nmpc_support::{OMEGA_EL_RAD_S, R_S_OHM, greybox, j, params, refs_58, settings};
+use nmpc_support::{
+    OMEGA_EL_RAD_S, R_S_OHM, greybox, j, params, refs_58, settings, settings_with_newton_tolerance,
+};
 use rsm_controller::collocation::{Gl2Integrator, NewtonSettings, StepInputs};
 use rsm_controller::nmpc::condensing::{Condenser, StageCosts};
 use rsm_controller::nmpc::ocp::{disk_curvature, disk_gradient, disk_offset, disk_value};
@@ -75,8 +77,7 @@ fn simulate(dt: f64, psi0: &Vector2<f64>, u: &DVector<f64>) -> Vec<Vector2<f64>>
 fn condensed_gradient_and_gauss_newton_hessian_match_finite_differences()
 -> Result<(), Box<dyn std::error::Error>> {
     for n in [2, 5, 10] {
-        let mut s = settings(n, 0.0);
-        s.newton.tolerance_wb = 1e-14;
+        let s = settings_with_newton_tolerance(n, 0.0, 1e-14);
         let dt = s.interval_s();
         let mut rti = RtiSolver::new(&s, greybox(), R_S_OHM)?;
         // Steady state at i = (10, 20) A: u = R i + omega J psi(i).

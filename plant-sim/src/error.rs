@@ -11,4 +11,15 @@ pub enum PlantError {
         /// Why it is rejected.
         reason: String,
     },
+    /// A parameter is outside the range of its key (defined once, in `rsm_config`).
+    #[error("invalid plant parameter {name} = {value}: {reason}")]
+    OutOfRange {
+        /// Which parameter (the configuration or machine data key).
+        name: &'static str,
+        /// Its value.
+        value: f64,
+        /// What is required: the range's reason, the one the configuration's message
+        /// gives (e.g. `must be > 0`).
+        reason: String,
+    },
 }

@@ -2,8 +2,8 @@
 //! machine data file, and checked.
 
 use rsm_config::{
-    Config, DcLinkConfig, FluxInterpolation, Integrator, LoadMachineConfig, SensorsConfig,
-    StartMode, VsiModel,
+    Config, DcLinkConfig, FluxInterpolation, Integrator, LoadMachineConfig, PlantConfig, RealRange,
+    RunConfig, SensorsConfig, ShaftConfig, StartMode, VsiModel,
 };
 use rsm_machine::fem::{FemFluxMap, Interpolation, MachineData};
 use rsm_machine::flux_model::CurrentBox;
@@ -70,12 +70,20 @@ fn invalid(name: &'static str, reason: impl Into<String>) -> PlantError {
     }
 }
 
-fn positive(name: &'static str, value: f64) -> Result<(), PlantError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(name, format!("{value} must be finite and > 0")))
-    }
+/// A value of the machine data file that must be positive (its own check,
+/// `rsm_machine::fem::MachineData::validate`, requires it; not a configuration key).
+const MACHINE_DATA_POSITIVE: RealRange = RealRange::Positive { max: f64::MAX };
+
+/// `value` in `range`, else the range's reason for `name`.
+fn in_range(name: &'static str, value: f64, range: RealRange) -> Result<(), PlantError> {
+    range
+        .check(value)
+        .map(|_| ())
+        .map_err(|reason| PlantError::OutOfRange {
+            name,
+            value,
+            reason,
+        })
 }
 
 fn finite(name: &'static str, value: f64) -> Result<(), PlantError> {
@@ -157,102 +165,148 @@ impl PlantParams {
         1.0 / self.rate_hz
     }
 
-    /// Checks ranges and consistency (the configuration checks them too; this guards
-    /// parameters built by hand).
+    /// Checks ranges and consistency (the configuration checks them too, against the same
+    /// constants of `rsm_config`; this guards parameters built by hand).
     pub fn validate(&self) -> Result<(), PlantError> {
-        positive("run.rate_hz", self.rate_hz)?;
-        positive("plant.internal_step_s", self.internal_step_s)?;
+        in_range("run.rate_hz", self.rate_hz, RunConfig::RATE_HZ)?;
+        in_range(
+            "plant.internal_step_s",
+            self.internal_step_s,
+            PlantConfig::INTERNAL_STEP_S,
+        )?;
         if self.internal_step_s > self.period_s() * (1.0 + 1e-9) {
             return Err(invalid(
                 "plant.internal_step_s",
                 "must not exceed the control period",
             ));
         }
-        if !(self.dead_time_s >= 0.0 && self.dead_time_s < 0.5 * self.period_s()) {
+        in_range(
+            "plant.dead_time_s",
+            self.dead_time_s,
+            PlantConfig::DEAD_TIME_S,
+        )?;
+        if self.dead_time_s >= 0.5 * self.period_s() {
             return Err(invalid(
                 "plant.dead_time_s",
                 format!("{} must be in [0, T/2)", self.dead_time_s),
             ));
         }
-        positive("rsm.pole_pairs", self.rsm_pole_pairs)?;
-        positive("rsm.stator_resistance_ohm", self.rsm_resistance_ohm)?;
+        in_range("rsm.pole_pairs", self.rsm_pole_pairs, MACHINE_DATA_POSITIVE)?;
+        in_range(
+            "rsm.stator_resistance_ohm",
+            self.rsm_resistance_ohm,
+            MACHINE_DATA_POSITIVE,
+        )?;
         if !self.current_box.is_valid() {
             return Err(invalid("fem current grid", "the current box is not valid"));
         }
-        positive("pmsm_load_machine.pole_pairs", self.pmsm.pole_pairs)?;
-        positive(
+        in_range(
+            "pmsm_load_machine.pole_pairs",
+            self.pmsm.pole_pairs,
+            MACHINE_DATA_POSITIVE,
+        )?;
+        in_range(
             "pmsm_load_machine.stator_resistance_ohm",
             self.pmsm.stator_resistance_ohm,
+            MACHINE_DATA_POSITIVE,
         )?;
-        positive(
+        in_range(
             "pmsm_load_machine.stator_inductance_h",
             self.pmsm.stator_inductance_h,
+            MACHINE_DATA_POSITIVE,
         )?;
         finite(
             "pmsm_load_machine.permanent_magnet_flux_wb",
             self.pmsm.pm_flux_wb,
         )?;
-        positive("plant.shaft.total_inertia_kg_m2", self.shaft.inertia_kg_m2)?;
-        positive(
+        in_range(
+            "plant.shaft.total_inertia_kg_m2",
+            self.shaft.inertia_kg_m2,
+            ShaftConfig::TOTAL_INERTIA_KG_M2,
+        )?;
+        in_range(
             "plant.dc_link.supply_voltage_v",
             self.dc_link.supply_voltage_v,
+            DcLinkConfig::SUPPLY_VOLTAGE_V,
         )?;
         if !self.dc_link.ideal {
-            positive("plant.dc_link.capacitance_f", self.dc_link.capacitance_f)?;
-            positive(
+            in_range(
+                "plant.dc_link.capacitance_f",
+                self.dc_link.capacitance_f,
+                DcLinkConfig::CAPACITANCE_F,
+            )?;
+            in_range(
                 "plant.dc_link.source_resistance_ohm",
                 self.dc_link.source_resistance_ohm,
+                DcLinkConfig::SOURCE_RESISTANCE_OHM,
             )?;
-            finite(
+            in_range(
                 "plant.dc_link.initial_voltage_v",
                 self.dc_link.initial_voltage_v,
+                DcLinkConfig::INITIAL_VOLTAGE_V,
             )?;
         }
         finite("start speed", self.start_speed_rad_s)?;
         finite("plant.start.rotor_angle_rad", self.start_angle_rad)?;
         let lm = &self.load_machine;
-        for (name, value) in [
+        for (name, value, range) in [
             (
                 "plant.load_machine.current_kp_v_per_a",
                 lm.current_kp_v_per_a,
+                LoadMachineConfig::CURRENT_KP_V_PER_A,
             ),
             (
                 "plant.load_machine.current_ki_v_per_a_s",
                 lm.current_ki_v_per_a_s,
+                LoadMachineConfig::CURRENT_KI_V_PER_A_S,
             ),
             (
                 "plant.load_machine.speed_kp_a_s_per_rad",
                 lm.speed_kp_a_s_per_rad,
+                LoadMachineConfig::SPEED_KP_A_S_PER_RAD,
             ),
             (
                 "plant.load_machine.speed_ki_a_per_rad",
                 lm.speed_ki_a_per_rad,
+                LoadMachineConfig::SPEED_KI_A_PER_RAD,
             ),
-            ("plant.load_machine.q_current_limit_a", lm.q_current_limit_a),
+            (
+                "plant.load_machine.q_current_limit_a",
+                lm.q_current_limit_a,
+                LoadMachineConfig::Q_CURRENT_LIMIT_A,
+            ),
             (
                 "plant.load_machine.speed_ref_filter_time_constant_s",
                 lm.speed_ref_filter_time_constant_s,
+                LoadMachineConfig::FILTER_TIME_CONSTANT_S,
             ),
             (
                 "plant.load_machine.speed_measurement_filter_time_constant_s",
                 lm.speed_measurement_filter_time_constant_s,
+                LoadMachineConfig::FILTER_TIME_CONSTANT_S,
             ),
             (
                 "plant.load_machine.speed_feedback_filter_time_constant_s",
                 lm.speed_feedback_filter_time_constant_s,
+                LoadMachineConfig::FILTER_TIME_CONSTANT_S,
             ),
             (
                 "plant.load_machine.feedforward_speed_filter_time_constant_s",
                 lm.feedforward_speed_filter_time_constant_s,
+                LoadMachineConfig::FILTER_TIME_CONSTANT_S,
+            ),
+            (
+                "plant.load_machine.torque_feedforward_filter_time_constant_s",
+                lm.torque_feedforward_filter_time_constant_s,
+                LoadMachineConfig::FILTER_TIME_CONSTANT_S,
             ),
             (
                 "plant.load_machine.feedforward_voltage_limit_v",
                 lm.feedforward_voltage_limit_v,
+                LoadMachineConfig::FEEDFORWARD_VOLTAGE_LIMIT_V,
             ),
         ] {
-            if !(value.is_finite() && value >= 0.0) {
-                return Err(invalid(name, format!("{value} must be finite and >= 0")));
-            }
+            in_range(name, value, range)?;
         }
         Ok(())
     }

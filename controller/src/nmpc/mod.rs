@@ -41,6 +41,7 @@ pub mod riccati;
 pub mod rti;
 
 use nalgebra::Vector2;
+use rsm_config::RealRange;
 
 use crate::collocation::{CollocationError, CollocationSetupError, NewtonSettings};
 use crate::qp::{QpError, QpSettings};
@@ -58,38 +59,46 @@ pub enum TerminalWeight {
     Explicit(f64),
 }
 
-/// Settings of the NMPC and its RTI.
+/// Settings of the NMPC and its RTI, each within the range of its `[controller.nmpc]` key
+/// (the constants of [`rsm_config::NmpcConfig`]) or of [`NmpcSettings::SAMPLE_PERIOD_S`]:
+/// only [`NmpcSettings::from_config`] and [`NmpcSettingsBuilder::build`] make them, and
+/// both check every value, so [`RtiSolver::new`] takes them as they are. Read them with the
+/// accessors; change them with [`NmpcSettings::to_builder`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NmpcSettings {
-    /// Number of shooting intervals `N`, in [`rsm_config::NmpcConfig::SHOOTING_INTERVALS`].
-    pub shooting_intervals: usize,
+    /// Number of shooting intervals `N`.
+    shooting_intervals: usize,
     /// Prediction horizon `T_h` in s.
-    pub horizon_s: f64,
-    /// Sampling period `T_s` in s: the RTI preparation shifts the iterate by this much.
-    pub sample_period_s: f64,
-    /// Stage weight `q` on the flux error in 1/(Wb^2 s) (with the `T_h/(2N)` factor).
-    pub stage_weight_flux: f64,
-    /// Stage weight `r` on the voltage error in 1/(V^2 s) (with the `T_h/(2N)` factor).
-    pub stage_weight_voltage: f64,
+    horizon_s: f64,
+    /// Sampling period `T_s` in s.
+    sample_period_s: f64,
+    /// Stage weight `q` on the flux error in 1/(Wb^2 s).
+    stage_weight_flux: f64,
+    /// Stage weight `r` on the voltage error in 1/(V^2 s).
+    stage_weight_voltage: f64,
     /// The terminal weight.
-    pub terminal: TerminalWeight,
+    terminal: TerminalWeight,
     /// Newton settings of the collocation solves.
-    pub newton: NewtonSettings,
-    /// Settings of the QP solver (iteration cap per sample).
-    pub qp: QpSettings,
+    newton: NewtonSettings,
+    /// Settings of the QP solver.
+    qp: QpSettings,
     /// Add the 6 facets of the dq safety hexagon on every stage.
-    pub safety_hexagon: bool,
-    /// Add the disk `u'u <= (u_dc/sqrt3)^2` on every stage (SCQP).
-    pub disk_constraint: bool,
+    safety_hexagon: bool,
+    /// Add the disk on every stage.
+    disk_constraint: bool,
 }
 
 impl NmpcSettings {
+    /// Valid `sample_period_s`: finite and >= 0 (0: the iterate is not shifted between
+    /// samples). Not a key of `[controller.nmpc]`: the configuration's is `run.rate_hz`.
+    pub const SAMPLE_PERIOD_S: RealRange = RealRange::NonNegative { max: f64::MAX };
+
     /// The settings of `[controller.nmpc]` for the sampling period `sample_period_s`; the
     /// Newton step limit and line search and the QP tolerances keep their defaults. The
     /// terminal cost is the configuration's reading of `terminal_cost` with
     /// `terminal_weight_flux` ([`rsm_config::NmpcConfig::terminal`]): an explicit cost
-    /// without its weight is an error naming the key. [`RtiSolver::new`] checks the other
-    /// values against the configuration's ranges.
+    /// without its weight is an error naming the key. The other values are checked as
+    /// [`NmpcSettingsBuilder::build`] checks them.
     pub fn from_config(
         config: &rsm_config::NmpcConfig,
         sample_period_s: f64,
@@ -98,10 +107,12 @@ impl NmpcSettings {
             rsm_config::Terminal::Lqr => TerminalWeight::Lqr,
             rsm_config::Terminal::Explicit { weight_flux } => TerminalWeight::Explicit(weight_flux),
         };
-        Ok(Self::with_terminal(config, terminal, sample_period_s))
+        Self::with_terminal(config, terminal, sample_period_s)
+            .to_builder()
+            .build()
     }
 
-    /// The values of `config` with the terminal weight `terminal`.
+    /// The values of `config` with the terminal weight `terminal`, unchecked.
     fn with_terminal(
         config: &rsm_config::NmpcConfig,
         terminal: TerminalWeight,
@@ -128,6 +139,73 @@ impl NmpcSettings {
         }
     }
 
+    /// A builder starting from [`NmpcSettings::default`].
+    pub fn builder() -> NmpcSettingsBuilder {
+        Self::default().to_builder()
+    }
+
+    /// A builder starting from these settings.
+    pub fn to_builder(&self) -> NmpcSettingsBuilder {
+        NmpcSettingsBuilder { draft: *self }
+    }
+
+    /// Number of shooting intervals `N`, in [`rsm_config::NmpcConfig::SHOOTING_INTERVALS`].
+    pub fn shooting_intervals(&self) -> usize {
+        self.shooting_intervals
+    }
+
+    /// Prediction horizon `T_h` in s, in [`rsm_config::NmpcConfig::HORIZON_S`].
+    pub fn horizon_s(&self) -> f64 {
+        self.horizon_s
+    }
+
+    /// Sampling period `T_s` in s, in [`NmpcSettings::SAMPLE_PERIOD_S`]: the RTI
+    /// preparation shifts the iterate by this much.
+    pub fn sample_period_s(&self) -> f64 {
+        self.sample_period_s
+    }
+
+    /// Stage weight `q` on the flux error in 1/(Wb^2 s) (with the `T_h/(2N)` factor), in
+    /// [`rsm_config::NmpcConfig::STAGE_WEIGHT`].
+    pub fn stage_weight_flux(&self) -> f64 {
+        self.stage_weight_flux
+    }
+
+    /// Stage weight `r` on the voltage error in 1/(V^2 s) (with the `T_h/(2N)` factor), in
+    /// [`rsm_config::NmpcConfig::STAGE_WEIGHT`].
+    pub fn stage_weight_voltage(&self) -> f64 {
+        self.stage_weight_voltage
+    }
+
+    /// The terminal weight (an explicit one in
+    /// [`rsm_config::NmpcConfig::TERMINAL_WEIGHT_FLUX`]).
+    pub fn terminal(&self) -> TerminalWeight {
+        self.terminal
+    }
+
+    /// Newton settings of the collocation solves (iterations in
+    /// [`rsm_config::NmpcConfig::NEWTON_MAX_ITERATIONS`], tolerance in
+    /// [`rsm_config::NmpcConfig::NEWTON_TOLERANCE`]).
+    pub fn newton(&self) -> NewtonSettings {
+        self.newton
+    }
+
+    /// Settings of the QP solver (iteration cap per sample in
+    /// [`rsm_config::NmpcConfig::QP_MAX_ITERATIONS`]).
+    pub fn qp(&self) -> QpSettings {
+        self.qp
+    }
+
+    /// Whether the 6 facets of the dq safety hexagon are added on every stage.
+    pub fn safety_hexagon(&self) -> bool {
+        self.safety_hexagon
+    }
+
+    /// Whether the disk `u'u <= (u_dc/sqrt3)^2` is added on every stage (SCQP).
+    pub fn disk_constraint(&self) -> bool {
+        self.disk_constraint
+    }
+
     /// The shooting interval `dt = T_h / N` in s.
     pub fn interval_s(&self) -> f64 {
         self.horizon_s / self.shooting_intervals as f64
@@ -137,7 +215,7 @@ impl NmpcSettings {
 impl Default for NmpcSettings {
     /// The paper's setup (`[controller.nmpc]`'s defaults, whose terminal cost is the LQR):
     /// N = 2, T_h = 3.2 ms, T_s = 250 us, W = blkdiag(312.5 I, 1e-4 I), LQR terminal cost,
-    /// disk and hexagon, 50 QP iterations.
+    /// disk and hexagon, 50 QP iterations. Within every range (a test builds them).
     fn default() -> Self {
         Self::with_terminal(
             &rsm_config::NmpcConfig::default(),
@@ -145,6 +223,146 @@ impl Default for NmpcSettings {
             250e-6,
         )
     }
+}
+
+/// [`NmpcSettings`] under construction: the setters take any value,
+/// [`NmpcSettingsBuilder::build`] checks them all. From [`NmpcSettings::builder`] (the
+/// defaults) or [`NmpcSettings::to_builder`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[must_use]
+pub struct NmpcSettingsBuilder {
+    draft: NmpcSettings,
+}
+
+impl NmpcSettingsBuilder {
+    /// Number of shooting intervals `N`.
+    pub fn shooting_intervals(mut self, shooting_intervals: usize) -> Self {
+        self.draft.shooting_intervals = shooting_intervals;
+        self
+    }
+
+    /// Prediction horizon `T_h` in s.
+    pub fn horizon_s(mut self, horizon_s: f64) -> Self {
+        self.draft.horizon_s = horizon_s;
+        self
+    }
+
+    /// Sampling period `T_s` in s (0: no shift of the iterate).
+    pub fn sample_period_s(mut self, sample_period_s: f64) -> Self {
+        self.draft.sample_period_s = sample_period_s;
+        self
+    }
+
+    /// Stage weight `q` on the flux error in 1/(Wb^2 s).
+    pub fn stage_weight_flux(mut self, stage_weight_flux: f64) -> Self {
+        self.draft.stage_weight_flux = stage_weight_flux;
+        self
+    }
+
+    /// Stage weight `r` on the voltage error in 1/(V^2 s).
+    pub fn stage_weight_voltage(mut self, stage_weight_voltage: f64) -> Self {
+        self.draft.stage_weight_voltage = stage_weight_voltage;
+        self
+    }
+
+    /// The terminal weight.
+    pub fn terminal(mut self, terminal: TerminalWeight) -> Self {
+        self.draft.terminal = terminal;
+        self
+    }
+
+    /// Newton settings of the collocation solves.
+    pub fn newton(mut self, newton: NewtonSettings) -> Self {
+        self.draft.newton = newton;
+        self
+    }
+
+    /// Settings of the QP solver.
+    pub fn qp(mut self, qp: QpSettings) -> Self {
+        self.draft.qp = qp;
+        self
+    }
+
+    /// Add the 6 facets of the dq safety hexagon on every stage.
+    pub fn safety_hexagon(mut self, safety_hexagon: bool) -> Self {
+        self.draft.safety_hexagon = safety_hexagon;
+        self
+    }
+
+    /// Add the disk `u'u <= (u_dc/sqrt3)^2` on every stage.
+    pub fn disk_constraint(mut self, disk_constraint: bool) -> Self {
+        self.draft.disk_constraint = disk_constraint;
+        self
+    }
+
+    /// The settings, each checked against the range of its configuration key (one
+    /// definition, in `rsm_config`): settings built in code get the checks a configuration
+    /// file gets. The first value outside is an [`NmpcError::Setting`] naming the key and
+    /// giving the configuration's reason.
+    pub fn build(self) -> Result<NmpcSettings, NmpcError> {
+        use rsm_config::NmpcConfig;
+        let s = self.draft;
+        let n = s.shooting_intervals;
+        setting(
+            "shooting_intervals",
+            n as f64,
+            NmpcConfig::SHOOTING_INTERVALS.check_usize(n),
+        )?;
+        setting(
+            "horizon_s",
+            s.horizon_s,
+            NmpcConfig::HORIZON_S.check(s.horizon_s),
+        )?;
+        setting(
+            "sample_period_s",
+            s.sample_period_s,
+            NmpcSettings::SAMPLE_PERIOD_S.check(s.sample_period_s),
+        )?;
+        setting(
+            "stage_weight_flux",
+            s.stage_weight_flux,
+            NmpcConfig::STAGE_WEIGHT.check(s.stage_weight_flux),
+        )?;
+        setting(
+            "stage_weight_voltage",
+            s.stage_weight_voltage,
+            NmpcConfig::STAGE_WEIGHT.check(s.stage_weight_voltage),
+        )?;
+        if let TerminalWeight::Explicit(w) = s.terminal {
+            setting(
+                "terminal_weight_flux",
+                w,
+                NmpcConfig::TERMINAL_WEIGHT_FLUX.check(w),
+            )?;
+        }
+        let newton_iterations = s.newton.max_iterations;
+        setting(
+            "newton_max_iterations",
+            f64::from(newton_iterations),
+            NmpcConfig::NEWTON_MAX_ITERATIONS.check(u64::from(newton_iterations)),
+        )?;
+        setting(
+            "newton_tolerance",
+            s.newton.tolerance_wb,
+            NmpcConfig::NEWTON_TOLERANCE.check(s.newton.tolerance_wb),
+        )?;
+        let qp_iterations = s.qp.max_iterations;
+        setting(
+            "qp_max_iterations",
+            qp_iterations as f64,
+            NmpcConfig::QP_MAX_ITERATIONS.check_usize(qp_iterations),
+        )?;
+        Ok(s)
+    }
+}
+
+/// `Ok` if `result` (a range check of `rsm_config::range`) passed, else the setting's error.
+fn setting<T>(field: &'static str, value: f64, result: Result<T, String>) -> Result<(), NmpcError> {
+    result.map(|_| ()).map_err(|reason| NmpcError::Setting {
+        field,
+        value,
+        reason,
+    })
 }
 
 /// The parameters of eq. 14, constant over the horizon.
@@ -278,7 +496,7 @@ mod tests {
             ..config.clone()
         };
         assert_eq!(
-            NmpcSettings::from_config(&explicit, 250e-6)?.terminal,
+            NmpcSettings::from_config(&explicit, 250e-6)?.terminal(),
             TerminalWeight::Explicit(87.0)
         );
         let missing = rsm_config::NmpcConfig {
@@ -293,5 +511,114 @@ mod tests {
             other => panic!("{other:?}"),
         }
         Ok(())
+    }
+
+    /// The defaults are within every range: building them changes nothing.
+    #[test]
+    fn the_defaults_build() -> Result<(), NmpcError> {
+        assert_eq!(NmpcSettings::builder().build()?, NmpcSettings::default());
+        Ok(())
+    }
+
+    /// No value outside its range becomes settings, whether from a builder or from a
+    /// configuration that skipped [`rsm_config::Config::problems`]; the error names the
+    /// key and gives the reason of the key's constant, the one the configuration's message
+    /// gives.
+    #[test]
+    fn out_of_range_settings_cannot_be_built() {
+        use rsm_config::NmpcConfig;
+        let max_n = NmpcConfig::SHOOTING_INTERVALS.max as usize;
+        let newton = NmpcSettings::default().newton();
+        let qp = NmpcSettings::default().qp();
+        let cases = [
+            (
+                NmpcSettings::builder().shooting_intervals(0),
+                "shooting_intervals",
+                NmpcConfig::SHOOTING_INTERVALS.check_usize(0),
+            ),
+            (
+                NmpcSettings::builder().shooting_intervals(max_n + 1),
+                "shooting_intervals",
+                NmpcConfig::SHOOTING_INTERVALS.check_usize(max_n + 1),
+            ),
+            (
+                NmpcSettings::builder().horizon_s(f64::NAN),
+                "horizon_s",
+                NmpcConfig::HORIZON_S.check(f64::NAN).map(|_| 0),
+            ),
+            (
+                NmpcSettings::builder().horizon_s(2.0),
+                "horizon_s",
+                NmpcConfig::HORIZON_S.check(2.0).map(|_| 0),
+            ),
+            (
+                NmpcSettings::builder().sample_period_s(-1e-3),
+                "sample_period_s",
+                NmpcSettings::SAMPLE_PERIOD_S.check(-1e-3).map(|_| 0),
+            ),
+            (
+                NmpcSettings::builder().stage_weight_flux(0.0),
+                "stage_weight_flux",
+                NmpcConfig::STAGE_WEIGHT.check(0.0).map(|_| 0),
+            ),
+            (
+                NmpcSettings::builder().stage_weight_voltage(f64::INFINITY),
+                "stage_weight_voltage",
+                NmpcConfig::STAGE_WEIGHT.check(f64::INFINITY).map(|_| 0),
+            ),
+            (
+                NmpcSettings::builder().terminal(TerminalWeight::Explicit(-1.0)),
+                "terminal_weight_flux",
+                NmpcConfig::TERMINAL_WEIGHT_FLUX.check(-1.0).map(|_| 0),
+            ),
+            (
+                NmpcSettings::builder().newton(NewtonSettings {
+                    max_iterations: 0,
+                    ..newton
+                }),
+                "newton_max_iterations",
+                NmpcConfig::NEWTON_MAX_ITERATIONS.check_usize(0),
+            ),
+            (
+                NmpcSettings::builder().newton(NewtonSettings {
+                    tolerance_wb: 0.0,
+                    ..newton
+                }),
+                "newton_tolerance",
+                NmpcConfig::NEWTON_TOLERANCE.check(0.0).map(|_| 0),
+            ),
+            (
+                NmpcSettings::builder().qp(QpSettings {
+                    max_iterations: 1001,
+                    ..qp
+                }),
+                "qp_max_iterations",
+                NmpcConfig::QP_MAX_ITERATIONS.check_usize(1001),
+            ),
+        ];
+        for (builder, key, expected) in cases {
+            let Err(expected) = expected else {
+                panic!("{key}: the case is inside the range");
+            };
+            match builder.build() {
+                Err(NmpcError::Setting { field, reason, .. }) => {
+                    assert_eq!(field, key);
+                    assert_eq!(reason, expected, "{key}");
+                }
+                other => panic!("{key}: {other:?}"),
+            }
+        }
+        // The same through the configuration (its problems are not looked at here).
+        let zero = rsm_config::NmpcConfig {
+            shooting_intervals: 0,
+            ..rsm_config::NmpcConfig::default()
+        };
+        assert!(matches!(
+            NmpcSettings::from_config(&zero, 250e-6),
+            Err(NmpcError::Setting {
+                field: "shooting_intervals",
+                ..
+            })
+        ));
     }
 }

@@ -1,7 +1,6 @@
 //! The real-time iteration for eq. 14: [`RtiSolver`].
 
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
-use rsm_config::{NmpcConfig, RealRange};
 use rsm_inverter::{disk_radius_v, project_onto_disk, safety_hexagon_dq};
 use rsm_machine::greybox::GreyBoxFlux;
 
@@ -58,67 +57,17 @@ pub struct RtiSolver {
     last_output: Vector2<f64>,
 }
 
-/// `Ok` if `result` (a range check of `rsm_config::range`) passed, else the setting's error.
-fn check<T>(field: &'static str, value: f64, result: Result<T, String>) -> Result<(), NmpcError> {
-    result.map(|_| ()).map_err(|reason| NmpcError::Setting {
-        field,
-        value,
-        reason,
-    })
-}
-
-/// The settings against the ranges of their configuration keys (one definition, in
-/// `rsm_config`): settings built in code get the checks a configuration file gets.
-fn validate(settings: &NmpcSettings) -> Result<(), NmpcError> {
-    let n = settings.shooting_intervals;
-    check(
-        "shooting_intervals",
-        n as f64,
-        NmpcConfig::SHOOTING_INTERVALS.check_usize(n),
-    )?;
-    check(
-        "horizon_s",
-        settings.horizon_s,
-        NmpcConfig::HORIZON_S.check(settings.horizon_s),
-    )?;
-    // Not a key of `[controller.nmpc]` (the configuration's is `run.rate_hz`): 0 means no
-    // shift of the iterate between samples.
-    check(
-        "sample_period_s",
-        settings.sample_period_s,
-        RealRange::NonNegative { max: f64::MAX }.check(settings.sample_period_s),
-    )?;
-    check(
-        "stage_weight_flux",
-        settings.stage_weight_flux,
-        NmpcConfig::STAGE_WEIGHT.check(settings.stage_weight_flux),
-    )?;
-    check(
-        "stage_weight_voltage",
-        settings.stage_weight_voltage,
-        NmpcConfig::STAGE_WEIGHT.check(settings.stage_weight_voltage),
-    )?;
-    if let TerminalWeight::Explicit(w) = settings.terminal {
-        check(
-            "terminal_weight_flux",
-            w,
-            NmpcConfig::TERMINAL_WEIGHT_FLUX.check(w),
-        )?;
-    }
-    Ok(())
-}
-
 impl RtiSolver {
     /// Builds the solver for the grey-box model `flux_model` with stator resistance
     /// `r_s_ohm`: the GL2 integrator of step `T_h/N`, the terminal weight (the LQR at the
     /// origin if so configured), all workspaces, and the first preparation (zero
-    /// trajectory, zero speed and disturbance).
+    /// trajectory, zero speed and disturbance). The settings are in range by construction
+    /// ([`NmpcSettings`]).
     pub fn new(
         settings: &NmpcSettings,
         flux_model: GreyBoxFlux,
         r_s_ohm: f64,
     ) -> Result<Self, NmpcError> {
-        validate(settings)?;
         let n = settings.shooting_intervals;
         let dt = settings.interval_s();
         let integrator = Gl2Integrator::new(dt, r_s_ohm, settings.newton)?;

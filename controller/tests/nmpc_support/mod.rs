@@ -32,11 +32,23 @@ pub fn greybox() -> GreyBoxFlux {
 
 /// The paper's settings with `n` intervals and sampling period `ts` (0: no shift).
 pub fn settings(n: usize, ts: f64) -> NmpcSettings {
-    NmpcSettings {
-        shooting_intervals: n,
-        sample_period_s: ts,
-        ..NmpcSettings::default()
-    }
+    NmpcSettings::builder()
+        .shooting_intervals(n)
+        .sample_period_s(ts)
+        .build()
+        .expect("valid NMPC settings")
+}
+
+/// [`settings`] with the Newton tolerance `tolerance_wb`.
+pub fn settings_with_newton_tolerance(n: usize, ts: f64, tolerance_wb: f64) -> NmpcSettings {
+    let base = settings(n, ts);
+    base.to_builder()
+        .newton(NewtonSettings {
+            tolerance_wb,
+            ..base.newton()
+        })
+        .build()
+        .expect("valid NMPC settings")
 }
 
 /// The 58 N*m references at 314 rad/s: `psi_ref` (FEM) and `u_ref = R i_ref + omega J psi_ref`.
