@@ -127,8 +127,8 @@ mod plant_side_cycle {
     use rsm_machine::fem::MachineData;
     use rsm_plant::Plant;
 
-    /// Cycles of each run: 0.1 s at 4 kHz, past the first torque step.
-    const CYCLES: u64 = 400;
+    /// Cycles of each run: 0.35 s at 4 kHz, past the first torque step (29 N*m at 0.25 s).
+    const CYCLES: u64 = 1400;
 
     /// A link whose "controller side" is a controller called in place: measurement k is
     /// answered at once (feedback, then prepare, as the `controller` process does), unless
@@ -304,8 +304,9 @@ mod plant_side_cycle {
                 .enumerate()
                 .all(|(k, t)| t.seq == k as u64)
         );
-        // Not trivial: the current follows the first torque step.
+        // Not trivial: the machine spins up and the current follows the first torque step.
         assert!(link.truths.iter().any(|t| t.i_dq_a[1].abs() > 5.0));
+        assert!(link.truths.iter().any(|t| t.omega_m_rad_s > 100.0));
     }
 
     /// Missing answers (realtime, periodic pacing): each is held (`run.miss_policy` = hold)

@@ -317,7 +317,12 @@ fn a_second_actuation_publisher_during_a_bridge_run_stops_it_in_the_safe_state()
     let id = run_id("foreign-bridge");
     let record = dir.join("run.mcap");
     let launcher = start_run(&id, &record, &["--plant", "bridge"]);
+    let t_before_ns = monotonic_now_ns();
     let (node, publisher) = foreign_actuation_publisher(&id);
+    eprintln!(
+        "the second publisher exists after {:.2} ms",
+        (monotonic_now_ns() - t_before_ns) as f64 * 1e-6
+    );
     let (output, timed_out) = wait_with_timeout(launcher, Duration::from_secs(15));
     drop(publisher);
     drop(node);

@@ -73,6 +73,12 @@ pub struct ModelConfig {
     pub flux_fit_file: PathBuf,
 }
 
+impl ModelConfig {
+    /// `stator_resistance_ohm`: the model's stator resistance in ohm (also the GL2
+    /// integrator's, `rsm_controller::collocation::Gl2Integrator`).
+    pub const STATOR_RESISTANCE_OHM: RealRange = RealRange::Positive { max: 100.0 };
+}
+
 impl Default for ModelConfig {
     fn default() -> Self {
         Self {
@@ -215,10 +221,10 @@ impl Default for ReferencesConfig {
 impl ControllerConfig {
     /// Range checks of `[controller]` and its subsections.
     pub(crate) fn check(&self, checker: &mut Checker) {
-        checker.section("controller.model").positive(
+        checker.section("controller.model").real(
             "stator_resistance_ohm",
             self.model.stator_resistance_ohm,
-            100.0,
+            ModelConfig::STATOR_RESISTANCE_OHM,
         );
         self.nmpc.check(checker);
         self.ekf.check(checker);

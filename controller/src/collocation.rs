@@ -68,6 +68,7 @@
 //! Everything is fixed-size (`Vector2`, `Matrix2`) and allocation-free.
 
 use nalgebra::{Matrix2, Vector2};
+use rsm_config::{ModelConfig, NmpcConfig};
 use rsm_machine::FluxModel;
 
 /// The rotation by +90 degrees, `J = [0 -1; 1 0]` (eq. 1).
@@ -107,14 +108,20 @@ impl Default for NewtonSettings {
 }
 
 /// Invalid integrator parameters (a configuration error).
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CollocationSetupError {
     /// The step must be finite and positive.
     #[error("GL2 step: step {0} s must be finite and > 0")]
     Step(f64),
-    /// The stator resistance must be finite and non-negative.
-    #[error("GL2 step: stator resistance {0} Ohm must be finite and >= 0")]
-    Resistance(f64),
+    /// The stator resistance is outside `controller.model.stator_resistance_ohm`'s range
+    /// ([`ModelConfig::STATOR_RESISTANCE_OHM`]).
+    #[error("GL2 step: stator resistance {value} Ohm {reason}")]
+    Resistance {
+        /// The value.
+        value: f64,
+        /// Why it is out of range (the configuration's reason).
+        reason: String,
+    },
     /// A Newton setting is out of range.
     #[error("GL2 Newton settings: {field} = {value} is out of range ({reason})")]
     Newton {
@@ -122,8 +129,8 @@ pub enum CollocationSetupError {
         field: &'static str,
         /// Its value.
         value: f64,
-        /// What is required.
-        reason: &'static str,
+        /// What is required (for the configuration's keys, the configuration's reason).
+        reason: String,
     },
 }
 
@@ -230,35 +237,38 @@ impl Gl2Integrator {
         if !(step_s.is_finite() && step_s > 0.0) {
             return Err(CollocationSetupError::Step(step_s));
         }
-        if !(stator_resistance_ohm.is_finite() && stator_resistance_ohm >= 0.0) {
-            return Err(CollocationSetupError::Resistance(stator_resistance_ohm));
-        }
-        if newton.max_iterations == 0 {
-            return Err(CollocationSetupError::Newton {
+        ModelConfig::STATOR_RESISTANCE_OHM
+            .check(stator_resistance_ohm)
+            .map_err(|reason| CollocationSetupError::Resistance {
+                value: stator_resistance_ohm,
+                reason,
+            })?;
+        NmpcConfig::NEWTON_MAX_ITERATIONS
+            .check(u64::from(newton.max_iterations))
+            .map_err(|reason| CollocationSetupError::Newton {
                 field: "max_iterations",
-                value: 0.0,
-                reason: "must be >= 1",
-            });
-        }
-        if !(newton.tolerance_wb.is_finite() && newton.tolerance_wb > 0.0) {
-            return Err(CollocationSetupError::Newton {
+                value: f64::from(newton.max_iterations),
+                reason,
+            })?;
+        NmpcConfig::NEWTON_TOLERANCE
+            .check(newton.tolerance_wb)
+            .map_err(|reason| CollocationSetupError::Newton {
                 field: "tolerance_wb",
                 value: newton.tolerance_wb,
-                reason: "must be finite and > 0",
-            });
-        }
+                reason,
+            })?;
         if !(newton.max_step_a.is_finite() && newton.max_step_a > 0.0) {
             return Err(CollocationSetupError::Newton {
                 field: "max_step_a",
                 value: newton.max_step_a,
-                reason: "must be finite and > 0",
+                reason: "must be finite and > 0".to_owned(),
             });
         }
         if !(newton.current_limit_a.is_finite() && newton.current_limit_a > 0.0) {
             return Err(CollocationSetupError::Newton {
                 field: "current_limit_a",
                 value: newton.current_limit_a,
-                reason: "must be finite and > 0",
+                reason: "must be finite and > 0".to_owned(),
             });
         }
         Ok(Self {

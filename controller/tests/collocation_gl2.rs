@@ -293,10 +293,20 @@ fn invalid_setup_is_rejected() {
         Gl2Integrator::new(0.0, R_S, NewtonSettings::default()),
         Err(CollocationSetupError::Step(0.0))
     );
-    assert_eq!(
-        Gl2Integrator::new(T_S, -0.1, NewtonSettings::default()),
-        Err(CollocationSetupError::Resistance(-0.1))
-    );
+    // The configuration's range of controller.model.stator_resistance_ohm: (0, 100].
+    for (r_s_ohm, reason) in [
+        (-0.1, "must be > 0"),
+        (0.0, "must be > 0"),
+        (101.0, "must be <= 100"),
+    ] {
+        assert_eq!(
+            Gl2Integrator::new(T_S, r_s_ohm, NewtonSettings::default()),
+            Err(CollocationSetupError::Resistance {
+                value: r_s_ohm,
+                reason: reason.to_owned()
+            })
+        );
+    }
     let bad = NewtonSettings {
         max_step_a: f64::INFINITY,
         ..NewtonSettings::default()

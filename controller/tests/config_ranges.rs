@@ -5,7 +5,7 @@
 //! `rsm_config`.
 
 use rsm_config::Config;
-use rsm_controller::collocation::{Gl2Integrator, NewtonSettings};
+use rsm_controller::collocation::{CollocationSetupError, Gl2Integrator, NewtonSettings};
 use rsm_controller::ekf::{Ekf, EkfSetupError};
 use rsm_controller::nmpc::{NmpcError, NmpcSettings};
 use rsm_controller::pi::{PiGains, PiSetupError};
@@ -21,12 +21,18 @@ fn consumer_errors(config: &Config) -> Vec<(String, String)> {
     {
         errors.push((field.to_owned(), reason));
     }
-    let integrator = Gl2Integrator::new(
+    let integrator = match Gl2Integrator::new(
         period_s,
         config.controller.model.stator_resistance_ohm,
         NewtonSettings::default(),
-    )
-    .expect("the default integrator");
+    ) {
+        Ok(integrator) => integrator,
+        Err(CollocationSetupError::Resistance { reason, .. }) => {
+            errors.push(("controller.model.stator_resistance_ohm".to_owned(), reason));
+            return errors;
+        }
+        Err(other) => panic!("unexpected integrator error {other}"),
+    };
     if let Err(EkfSetupError::Covariance {
         field,
         index,
@@ -60,7 +66,13 @@ type Case = (&'static str, fn(&mut Config));
 /// A bad value for each key the controller's consumers check.
 #[test]
 fn configuration_and_consumers_give_the_same_reason() {
-    let cases: [Case; 17] = [
+    let cases: [Case; 19] = [
+        ("controller.model.stator_resistance_ohm", |c| {
+            c.controller.model.stator_resistance_ohm = 0.0;
+        }),
+        ("controller.model.stator_resistance_ohm", |c| {
+            c.controller.model.stator_resistance_ohm = 250.0;
+        }),
         ("controller.pi.bandwidth_rad_s", |c| {
             c.controller.pi.bandwidth_rad_s = 0.0;
         }),
