@@ -25,15 +25,15 @@
 //!   controller: the same window; the endpoint allocates nothing at all, the bridge at most
 //!   once per publish (cycle timing, setpoint, truth, measurement).
 
+mod hil_support;
+
 use rsm_alloc_counter::{CountingAllocator, close_window, counted, open_window, watched};
-use rsm_config::{Config, MissPolicy, RunMode};
+use rsm_config::{MissPolicy, RunMode};
 use rsm_hil::hil::controller::run_controller;
 use rsm_hil::hil::liveness::ProcessWatch;
 use rsm_hil::hil::monitor::{DeadlineMonitor, Received};
 use rsm_hil::hil::plant::{PlantOptions, run_plant};
-use rsm_hil::hil::setup::ProcessSetup;
-use rsm_ipc::{Actuation, IpcNode, Measurement, RunId, ServiceNames, Subscriber, SubscriberRole};
-use rsm_machine::fem::MachineData;
+use rsm_ipc::{Actuation, IpcNode, Measurement, ServiceNames, Subscriber, SubscriberRole};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -130,17 +130,7 @@ fn the_plant_and_controller_loops_allocate_only_in_publish() {
     let _serial = LOOP_TESTS
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut config = Config::load(root.join("config/default.toml")).expect("default config");
-    config.run.mode = RunMode::Lockstep;
-    let machine = MachineData::load(root.join(&config.machine.data_file)).expect("machine data");
-    let scenario = config.load_scenario().expect("scenario");
-    let setup = ProcessSetup {
-        config,
-        machine,
-        scenario,
-        run_id: RunId::unique(),
-    };
+    let setup = hil_support::default_setup(RunMode::Lockstep);
     let options = PlantOptions {
         cycles: Some(RUN_CYCLES),
         expect_subscribers: 1,
@@ -303,17 +293,7 @@ fn the_bridge_and_endpoint_loops_allocate_only_in_publish() {
     use rsm_hil::hil::bridge::{BridgeOptions, run_bridge};
     use rsm_hil::hil::endpoint::run_endpoint;
 
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut config = Config::load(root.join("config/default.toml")).expect("default config");
-    config.run.mode = RunMode::Lockstep;
-    let machine = MachineData::load(root.join(&config.machine.data_file)).expect("machine data");
-    let scenario = config.load_scenario().expect("scenario");
-    let setup = ProcessSetup {
-        config,
-        machine,
-        scenario,
-        run_id: RunId::unique(),
-    };
+    let setup = hil_support::default_setup(RunMode::Lockstep);
     // A free loopback port for the endpoint (taken and released; the endpoint binds it).
     let listen = std::net::UdpSocket::bind("127.0.0.1:0")
         .and_then(|s| s.local_addr())

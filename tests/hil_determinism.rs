@@ -113,7 +113,7 @@ fn lockstep_runs_of_the_whole_scenario_are_bit_identical_to_each_other_and_to_si
 /// The plant-side cycle in one process (`rsm_hil::hil::cycle`), without processes or
 /// transport: the emulator side over a link that calls the controller directly.
 mod plant_side_cycle {
-    use rsm_config::{Config, RunMode};
+    use rsm_config::RunMode;
     use rsm_controller::{Controller, CurrentController, build_controller};
     use rsm_hil::hil::cycle::{EmulatorSide, Pacing, run_cycle};
     use rsm_hil::hil::monitor::{Received, SafeStateCause};
@@ -121,10 +121,8 @@ mod plant_side_cycle {
     use rsm_hil::hil::setup::ProcessSetup;
     use rsm_hil::simulation::Simulation;
     use rsm_ipc::{
-        Actuation, CycleTiming, Measurement, PlantTruth, RunId, Setpoint, cycle_flags,
-        monotonic_now_ns,
+        Actuation, CycleTiming, Measurement, PlantTruth, Setpoint, cycle_flags, monotonic_now_ns,
     };
-    use rsm_machine::fem::MachineData;
     use rsm_plant::Plant;
 
     /// Cycles of each run: 0.35 s at 4 kHz, past the first torque step (29 N*m at 0.25 s).
@@ -238,18 +236,7 @@ mod plant_side_cycle {
     }
 
     fn setup(mode: RunMode) -> ProcessSetup {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-        let mut config = Config::load(root.join("config/default.toml")).expect("default config");
-        config.run.mode = mode;
-        let machine =
-            MachineData::load(root.join(&config.machine.data_file)).expect("machine data");
-        let scenario = config.load_scenario().expect("scenario");
-        ProcessSetup {
-            config,
-            machine,
-            scenario,
-            run_id: RunId::unique(),
-        }
+        super::hil_support::default_setup(mode)
     }
 
     fn run(

@@ -199,3 +199,21 @@ pub fn first_difference<const N: usize>(a: &[[u64; N]], b: &[[u64; N]]) -> Optio
         .position(|(x, y)| x != y)
         .or((a.len() != b.len()).then(|| a.len().min(b.len())))
 }
+
+/// The set-up of an in-process plant or controller loop: `config/default.toml` in `mode`,
+/// its machine data and scenario, a fresh run id.
+pub fn default_setup(mode: rsm_config::RunMode) -> rsm_hil::hil::setup::ProcessSetup {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut config =
+        rsm_config::Config::load(root.join("config/default.toml")).expect("default config");
+    config.run.mode = mode;
+    let machine = rsm_machine::fem::MachineData::load(root.join(&config.machine.data_file))
+        .expect("machine data");
+    let scenario = config.load_scenario().expect("scenario");
+    rsm_hil::hil::setup::ProcessSetup {
+        config,
+        machine,
+        scenario,
+        run_id: rsm_ipc::RunId::unique(),
+    }
+}
