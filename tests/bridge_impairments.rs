@@ -38,6 +38,9 @@ static SERIAL: Mutex<()> = Mutex::new(());
 
 struct Outcome {
     summary: serde_json::Value,
+    /// The io-endpoint's report at the end of its session (its final counters, which also
+    /// count what reached it after its last MEAS).
+    endpoint: serde_json::Value,
     timings: Vec<CycleTiming>,
     measurements: Vec<Measurement>,
     events: Vec<Event>,
@@ -90,7 +93,7 @@ fn impaired_run(name: &str, impairment: Impairment, direction: Direction) -> Out
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = hil_support::scratch_dir(name);
     let endpoint_address = format!("127.0.0.1:{}", free_port());
-    let (mut endpoint, _endpoint_stdout) = start_endpoint(&endpoint_address);
+    let (mut endpoint, mut endpoint_stdout) = start_endpoint(&endpoint_address);
     let filter = match direction {
         Direction::ToHost => DirectionFilter::ToHost,
         Direction::ToBoard => DirectionFilter::ToBoard,
@@ -135,8 +138,17 @@ fn impaired_run(name: &str, impairment: Impairment, direction: Direction) -> Out
         .output()
         .expect("rsm-hil run");
     let outcome = handle.stop_and_join().expect("relay outcome");
+    // The endpoint ends its session at the host's BYE and prints its report.
+    let start = std::time::Instant::now();
+    while endpoint.try_wait().ok().flatten().is_none()
+        && start.elapsed() < std::time::Duration::from_secs(10)
+    {
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
     let _ = endpoint.kill();
     let _ = endpoint.wait();
+    let mut endpoint_report = String::new();
+    let _ = std::io::BufRead::read_line(&mut endpoint_stdout, &mut endpoint_report);
     assert!(
         output.status.success(),
         "{name}: the run continues through the impairment: {}",
@@ -165,8 +177,11 @@ fn impaired_run(name: &str, impairment: Impairment, direction: Direction) -> Out
         outcome.stats.direction(direction),
         summary["wire"]
     );
+    let endpoint = serde_json::from_str(endpoint_report.trim())
+        .unwrap_or_else(|e| panic!("{name}: the endpoint's report {endpoint_report:?}: {e}"));
     Outcome {
         summary,
+        endpoint,
         timings,
         measurements,
         events: outcome.events,
@@ -355,17 +370,24 @@ fn dropped_act_frames_are_held_by_the_board_and_counted() {
         .filter(|e| e.direction == Direction::ToBoard && usize::from(e.len) == act_len && e.dropped)
         .count() as u64;
     assert!(dropped > 20, "{dropped}");
-    let t = last(&o);
     let not_sent = o.summary["wire"]["acts_not_sent"]
         .as_u64()
         .expect("acts_not_sent");
+    // The board's final counters (its last MEAS cannot count an ACT still on its way): each
+    // period without its ACT had it dropped by the relay, not sent by the bridge, or
+    // arriving after its update instant; plus the period the host's BYE ended, which the
+    // host never answers.
+    let missing = o.endpoint["acts_missing"].as_u64().expect("acts_missing");
+    let late = o.endpoint["acts_late"].as_u64().expect("acts_late");
     assert_eq!(
-        t.acts_missing,
-        dropped + t.acts_late + not_sent,
-        "board: missing {}, late {}; bridge: not sent {not_sent}; relay dropped {dropped}",
-        t.acts_missing,
-        t.acts_late
+        missing,
+        dropped + late + not_sent + 1,
+        "board: missing {missing}, late {late}; bridge: not sent {not_sent}; relay dropped \
+         {dropped}"
     );
+    // What the board reported in its last MEAS lags its final count by the ACTs in flight.
+    let t = last(&o);
+    assert!(t.acts_missing <= missing && t.acts_late <= late, "{t:?}");
     // Each dropped ACT's period is flagged HELD (the board held the last actuation).
     let held = o
         .timings
