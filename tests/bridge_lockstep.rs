@@ -72,7 +72,7 @@ fn lockstep_over_udp_is_bit_identical_to_the_emulator_run_and_to_simulate() {
     let scenario = config.load_scenario().expect("scenario");
     let simulation = Simulation::new(&config, &machine, scenario).expect("simulation");
     assert_eq!(simulation.cycles(), CYCLES as u64);
-    let sim = simulation.run();
+    let sim = simulation.run().expect("simulate");
 
     macro_rules! compare {
         ($t:ty, $field:ident) => {{

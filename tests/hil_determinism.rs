@@ -64,7 +64,7 @@ fn lockstep_runs_of_the_whole_scenario_are_bit_identical_to_each_other_and_to_si
     let scenario = config.load_scenario().expect("scenario");
     let simulation = Simulation::new(&config, &machine, scenario).expect("simulation");
     assert_eq!(simulation.cycles(), CYCLES as u64);
-    let run = simulation.run();
+    let run = simulation.run().expect("simulate");
 
     macro_rules! compare {
         ($t:ty, $field:ident) => {{
@@ -119,7 +119,7 @@ mod plant_side_cycle {
     use rsm_hil::hil::monitor::{Received, SafeStateCause};
     use rsm_hil::hil::plant::{PlantLink, PlantProcessError, SafeStateReason};
     use rsm_hil::hil::setup::ProcessSetup;
-    use rsm_hil::simulation::Simulation;
+    use rsm_hil::simulation::{Emulator, Simulation, setpoint_at};
     use rsm_ipc::{
         Actuation, CycleTiming, Measurement, PlantTruth, Setpoint, cycle_flags, monotonic_now_ns,
     };
@@ -169,10 +169,11 @@ mod plant_side_cycle {
 
         fn publish_sample(
             &mut self,
-            setpoint: &Setpoint,
+            setpoint: Option<&Setpoint>,
             truth: Option<&PlantTruth>,
             measurement: &Measurement,
         ) -> Result<(), PlantProcessError> {
+            let setpoint = setpoint.expect("the scenario has a setpoint for every sample");
             assert_eq!(
                 setpoint.seq, measurement.seq,
                 "setpoint k with measurement k"
@@ -251,8 +252,8 @@ mod plant_side_cycle {
         .expect("plant");
         let mut pacing =
             Pacing::own_clock(setup.config.run.mode, setup.period_ns()).expect("pacing");
-        let mut side = EmulatorSide::new(setup, plant, &pacing);
-        run_cycle(setup, &mut side, link, &mut pacing, CYCLES)
+        let mut side = EmulatorSide::new(&setup.config, &setup.scenario, plant, &pacing);
+        run_cycle(&setup.scenario, &mut side, link, &mut pacing, CYCLES)
     }
 
     /// The emulator side in the one plant-side cycle computes the bits `simulate` computes:
@@ -267,7 +268,7 @@ mod plant_side_cycle {
         let mut simulation = Simulation::new(&setup.config, &setup.machine, setup.scenario.clone())
             .expect("simulation");
         for k in 0..CYCLES as usize {
-            let r = simulation.step();
+            let r = simulation.step().expect("cycle");
             assert_eq!(
                 link.measurements[k].value_bits(),
                 r.measurement.value_bits(),
@@ -294,6 +295,51 @@ mod plant_side_cycle {
         // Not trivial: the machine spins up and the current follows the first torque step.
         assert!(link.truths.iter().any(|t| t.i_dq_a[1].abs() > 5.0));
         assert!(link.truths.iter().any(|t| t.omega_m_rad_s > 100.0));
+    }
+
+    /// `simulate` runs on the plant-side cycle; this is the closed loop of eq. 11 written
+    /// out without it (the module documentation of `rsm_hil::simulation`): measurement k and
+    /// setpoint k to feedback, prepare, period k with a_{k-1}, a_k over period k+1. Every
+    /// record of `Simulation::step` (measurement, setpoint, actuation, controller state,
+    /// truth) has the bits of that loop.
+    #[test]
+    fn simulate_is_the_closed_loop_of_eq_11() {
+        let setup = setup(RunMode::Lockstep);
+        let plant = Plant::new(
+            &setup.config,
+            &setup.machine,
+            setup.scenario.speed_ref_rad_s,
+        )
+        .expect("plant");
+        let mut emulator = Emulator::new(plant);
+        let mut controller = build_controller(&setup.config, &setup.machine).expect("controller");
+        let mut simulation = Simulation::new(&setup.config, &setup.machine, setup.scenario.clone())
+            .expect("simulation");
+        let period_s = simulation.period_s();
+        for k in 0..CYCLES {
+            let measurement = *emulator.measurement();
+            let truth = *emulator.truth();
+            let setpoint = setpoint_at(&setup.scenario, k, period_s);
+            let (actuation, state) = controller.feedback(&measurement, &setpoint);
+            controller.prepare();
+            emulator.advance(setpoint.speed_ref_rad_s);
+            emulator.apply(actuation);
+
+            let r = simulation.step().expect("cycle");
+            assert_eq!(measurement.seq, k);
+            assert_eq!(
+                r.measurement.value_bits(),
+                measurement.value_bits(),
+                "m {k}"
+            );
+            assert_eq!(r.setpoint.value_bits(), setpoint.value_bits(), "s {k}");
+            assert_eq!(r.actuation.value_bits(), actuation.value_bits(), "a {k}");
+            assert_eq!(r.state.value_bits(), state.value_bits(), "state {k}");
+            assert_eq!(r.truth.value_bits(), truth.value_bits(), "truth {k}");
+        }
+        assert_eq!(simulation.next_cycle(), CYCLES);
+        // Not trivial: the current follows the first torque step.
+        assert!(emulator.truth().i_dq_a[1].abs() > 5.0);
     }
 
     /// Missing answers (realtime, periodic pacing): each is held (`run.miss_policy` = hold)

@@ -24,7 +24,7 @@ fn a_cycle_does_not_allocate() {
                 Simulation::new(&config(kind, vsi), &machine, scenario.clone()).expect("builds");
             let ((), allocations) = counted(true, || {
                 while !simulation.is_finished() {
-                    std::hint::black_box(simulation.step());
+                    std::hint::black_box(simulation.step().expect("cycle"));
                 }
             });
             assert_eq!(simulation.next_cycle(), 400);

@@ -16,6 +16,7 @@ fn run(kind: ControllerKind, vsi: VsiModel) -> SimulationRun {
     Simulation::new(&config, &machine(), scenario)
         .expect("simulation")
         .run()
+        .expect("simulate")
 }
 
 #[test]

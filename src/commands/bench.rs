@@ -158,7 +158,7 @@ fn controller(args: &BenchControllerArgs) -> anyhow::Result<()> {
     let simulation =
         Simulation::new(&config, &machine, scenario).context("cannot set up the closed loop")?;
     let loop_start = Instant::now();
-    let run = simulation.run();
+    let run = simulation.run().context("the closed loop failed")?;
     let loop_s = loop_start.elapsed().as_secs_f64();
     let records = &run.records;
     let stages = Stages {

@@ -193,6 +193,12 @@ fn run_republish(args: &ReplayArgs, loaded: &LoadedRecording) -> anyhow::Result<
     }
     let summary = result?;
     println!("{summary}");
+    if summary.interrupted {
+        anyhow::bail!(
+            "the republish was stopped by a signal after {} measurements",
+            summary.published
+        );
+    }
     Ok(())
 }
 

@@ -540,7 +540,8 @@ pub fn run_bridge(
     let mut side = BoardSide {
         board,
         period_s: run.period_s(),
-        budget_ns: pacing.budget_ns(setup),
+        budget_ns: pacing.budget_ns(run),
+        speed_ref_rad_s: setup.scenario.speed_ref_rad_s,
         silence_ns,
         last_rx_ns: monotonic_now_ns(),
         current: None,
@@ -549,7 +550,7 @@ pub fn run_bridge(
         deadline_misses: 0,
         fallback_periods: 0,
     };
-    let result = run_cycle(setup, &mut side, &mut link, &mut pacing, cycles);
+    let result = run_cycle(&setup.scenario, &mut side, &mut link, &mut pacing, cycles);
     let board = &mut side.board;
     // Tell the board the session is over (best effort: it may be gone).
     let reason = match &result {
@@ -579,6 +580,8 @@ struct BoardSide {
     period_s: f64,
     /// The deadline budget in ns (`u64::MAX` in lockstep).
     budget_ns: u64,
+    /// The scenario's speed reference (for a sample without a setpoint).
+    speed_ref_rad_s: f64,
     /// Silence after which the board is given up, in ns.
     silence_ns: u64,
     /// When the last MEAS arrived.
@@ -717,17 +720,22 @@ impl PlantSide for BoardSide {
     }
 
     /// The board runs the period on its own.
-    fn advance(&mut self, _speed_ref_rad_s: f64) {}
+    fn advance(&mut self, _setpoint: Option<&Setpoint>) {}
 
     fn commit<L: PlantLink>(
         &mut self,
         seq: u64,
         t_sample_ns: u64,
-        setpoint: &Setpoint,
+        setpoint: Option<&Setpoint>,
         received: Option<Received>,
         link: &mut L,
     ) -> Result<(), BridgeError> {
         let meas_tx_board_ns = self.current.map_or(0, |(header, _)| header.send_ns);
+        // The scenario has a setpoint for every sample; without one the board keeps the
+        // scenario's speed and gets no torque reference.
+        let (speed_ref_rad_s, torque_ref_nm) = setpoint.map_or((self.speed_ref_rad_s, 0.0), |s| {
+            (s.speed_ref_rad_s, s.torque_ref_nm)
+        });
         let sent = match received {
             Some(r) => {
                 let mut frame = Frame {
@@ -739,8 +747,8 @@ impl PlantSide for BoardSide {
                     payload: Payload::Act(Act {
                         duty_abc: r.actuation.duty_abc,
                         u_alpha_beta_v: r.actuation.u_alpha_beta_v,
-                        speed_ref_rad_s: setpoint.speed_ref_rad_s,
-                        torque_ref_nm: setpoint.torque_ref_nm,
+                        speed_ref_rad_s,
+                        torque_ref_nm,
                         controller_status: r.actuation.status,
                         meas_send_ns: meas_tx_board_ns,
                         host_rx_ns: t_sample_ns,

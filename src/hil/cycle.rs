@@ -28,7 +28,7 @@
 //! [`Emulator`](crate::simulation::Emulator) in the same order as
 //! [`Simulation::step`](crate::simulation::Simulation::step).
 
-use rsm_config::RunMode;
+use rsm_config::{Config, RunConfig, RunMode, Scenario};
 use rsm_ipc::{
     CycleTiming, Measurement, PeriodicClock, PlantTruth, Setpoint, cycle_flags, monotonic_now_ns,
 };
@@ -36,10 +36,9 @@ use rsm_plant::Plant;
 
 use crate::hil::monitor::{Apply, DeadlineMonitor, Received, SafeStateCause};
 use crate::hil::plant::{
-    LOCKSTEP_ANSWER_TIMEOUT, PlantLink, PlantProcessError, PlantReport, SAFE_STATE_DURATION_S,
-    STEP_RESERVE_MARGIN_NS, SafeStateReason,
+    PlantLink, PlantProcessError, PlantReport, SAFE_STATE_DURATION_S, STEP_RESERVE_MARGIN_NS,
+    SafeStateReason,
 };
-use crate::hil::setup::ProcessSetup;
 use crate::simulation::{Emulator, setpoint_at};
 
 /// Slice of a blocking lockstep wait between liveness and signal checks.
@@ -98,14 +97,28 @@ impl Pacing {
         }
     }
 
-    /// The deadline monitor's turnaround budget in ns for `setup`'s run: none (`u64::MAX`)
+    /// The deadline monitor's turnaround budget in ns for a run of `run`: none (`u64::MAX`)
     /// in lockstep, where nothing is over budget.
-    pub fn budget_ns(&self, setup: &ProcessSetup) -> u64 {
+    pub fn budget_ns(&self, run: &RunConfig) -> u64 {
         if self.is_lockstep() {
             u64::MAX
         } else {
-            (setup.config.run.deadline_budget_s * 1e9).round() as u64
+            (run.deadline_budget_s * 1e9).round() as u64
         }
+    }
+}
+
+/// Where the setpoints of a run come from, beside the plant side (issue 11 §1: not from
+/// inside the emulator; the bridge and republish need them too). Allocation-free.
+pub trait SetpointSource {
+    /// The setpoint of sample `seq` (period `period_s`), if there is one.
+    fn setpoint(&self, seq: u64, period_s: f64) -> Option<Setpoint>;
+}
+
+/// A scenario's setpoints ([`setpoint_at`]): there is one for every sample.
+impl SetpointSource for Scenario {
+    fn setpoint(&self, seq: u64, period_s: f64) -> Option<Setpoint> {
+        Some(setpoint_at(self, seq, period_s))
     }
 }
 
@@ -170,9 +183,9 @@ pub trait PlantSide {
     fn answer_reserve_ns(&self) -> u64;
 
     /// Runs period `k` on the plant side (the emulator simulates it with actuation k-1, eq.
-    /// 11; a board runs it on its own): `speed_ref_rad_s` is the load machine's speed
-    /// reference of the period.
-    fn advance(&mut self, speed_ref_rad_s: f64);
+    /// 11; a board runs it on its own): `setpoint` is the period's setpoint, if any (its
+    /// speed reference drives the load machine).
+    fn advance(&mut self, setpoint: Option<&Setpoint>);
 
     /// Hands actuation `seq` (`None`: none in time) for period `seq + 1` to the plant side;
     /// `t_sample_ns` is when sample `seq` was published (or arrived), `setpoint` its setpoint.
@@ -180,7 +193,7 @@ pub trait PlantSide {
         &mut self,
         seq: u64,
         t_sample_ns: u64,
-        setpoint: &Setpoint,
+        setpoint: Option<&Setpoint>,
         received: Option<Received>,
         link: &mut L,
     ) -> Result<(), Self::Error>;
@@ -200,34 +213,99 @@ pub trait PlantSide {
 }
 
 /// Runs the plant-side cycle (see the module documentation) of `side` over `link`, paced by
-/// `pacing`, for `cycles` cycles, after the link is connected.
+/// `pacing`, with the setpoints of `setpoints`, for `cycles` cycles (or until the side ends
+/// the session), after the link is connected.
 pub fn run_cycle<S: PlantSide, L: PlantLink>(
-    setup: &ProcessSetup,
+    setpoints: &impl SetpointSource,
     side: &mut S,
     link: &mut L,
     pacing: &mut Pacing,
     cycles: u64,
 ) -> Result<PlantReport, S::Error> {
-    let period_s = side.period_s();
-    let mut report = PlantReport::default();
-    let loop_start_ns = monotonic_now_ns();
-    // The cycle waiting to be closed: its seq, whether its actuation came, whether the
-    // controller was found gone while waiting for it.
-    let mut open: Option<(u64, bool, bool)> = None;
-    let mut next_k = 0;
-    loop {
+    let mut cycle_loop = CycleLoop::new(cycles);
+    while let Step::Cycle(_) = cycle_loop.step(setpoints, side, link, pacing)? {}
+    Ok(cycle_loop.finish(side, pacing))
+}
+
+/// What one [`CycleLoop::step`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Step {
+    /// Cycle k ran: sample k published, actuation k (or its absence) committed.
+    Cycle(u64),
+    /// The run is over: the cycles are done, the side ended the session, or a stop signal
+    /// came ([`PlantReport::interrupted`]).
+    Finished,
+}
+
+/// The plant-side cycle as a stepper: [`run_cycle`] steps it to the end; `simulate` steps it
+/// one cycle per [`Simulation::step`](crate::simulation::Simulation::step). Between two
+/// steps it holds the cycle waiting to be closed (closed at the start of the next step, when
+/// its successor has begun). Allocation-free.
+#[derive(Debug, Clone)]
+pub struct CycleLoop {
+    cycles: u64,
+    report: PlantReport,
+    loop_start_ns: Option<u64>,
+    /// The cycle waiting to be closed: its seq, whether its actuation came, whether the
+    /// controller was found gone while waiting for it.
+    open: Option<(u64, bool, bool)>,
+    next_k: u64,
+    finished: bool,
+}
+
+impl CycleLoop {
+    /// A loop of `cycles` cycles (`u64::MAX`: until the side ends the session).
+    pub fn new(cycles: u64) -> Self {
+        Self {
+            cycles,
+            report: PlantReport::default(),
+            loop_start_ns: None,
+            open: None,
+            next_k: 0,
+            finished: false,
+        }
+    }
+
+    /// Runs one cycle: start of cycle k, close of cycle k-1, sample k, actuation k (module
+    /// documentation).
+    pub fn step<S: PlantSide, L: PlantLink>(
+        &mut self,
+        setpoints: &impl SetpointSource,
+        side: &mut S,
+        link: &mut L,
+        pacing: &mut Pacing,
+    ) -> Result<Step, S::Error> {
+        if self.finished {
+            return Ok(Step::Finished);
+        }
+        let step = self.cycle(setpoints, side, link, pacing);
+        if !matches!(step, Ok(Step::Cycle(_))) {
+            self.finished = true;
+        }
+        step
+    }
+
+    fn cycle<S: PlantSide, L: PlantLink>(
+        &mut self,
+        setpoints: &impl SetpointSource,
+        side: &mut S,
+        link: &mut L,
+        pacing: &mut Pacing,
+    ) -> Result<Step, S::Error> {
+        self.loop_start_ns.get_or_insert_with(monotonic_now_ns);
+        let period_s = side.period_s();
         if let Some(clock) = pacing.clock_mut() {
             clock.wait();
         }
-        let sample = match side.begin(next_k, link)? {
+        let sample = match side.begin(self.next_k, link)? {
             Begin::Sample(sample) => sample,
-            Begin::End => break,
+            Begin::End => return Ok(Step::Finished),
             Begin::Interrupted => {
-                report.interrupted = true;
-                break;
+                self.report.interrupted = true;
+                return Ok(Step::Finished);
             }
         };
-        if let Some((seq, answered, gone)) = open.take() {
+        if let Some((seq, answered, gone)) = self.open.take() {
             // A controller that died without answering: known at once (not only after
             // `max_consecutive_misses` periods).
             let gone = gone || (!answered && link.peer_gone());
@@ -247,17 +325,17 @@ pub fn run_cycle<S: PlantSide, L: PlantLink>(
             }
         }
         let k = sample.seq;
-        if k >= cycles {
-            break;
+        if k >= self.cycles {
+            return Ok(Step::Finished);
         }
         if link.termination_requested() {
-            report.interrupted = true;
-            break;
+            self.report.interrupted = true;
+            return Ok(Step::Finished);
         }
         if pacing.is_lockstep() && link.hold_for_recorder(k) {
-            report.recorder_holds += 1;
+            self.report.recorder_holds += 1;
         }
-        let setpoint = setpoint_at(&setup.scenario, k, period_s);
+        let setpoint = setpoints.setpoint(k, period_s);
         let t_sample_ns = sample.arrived_ns.unwrap_or_else(monotonic_now_ns);
         let mut measurement = sample.measurement;
         if !pacing.is_lockstep() {
@@ -265,8 +343,8 @@ pub fn run_cycle<S: PlantSide, L: PlantLink>(
             // the measurement carries the simulated time.
             measurement.t_sample_ns = t_sample_ns;
         }
-        link.publish_sample(&setpoint, sample.truth.as_ref(), &measurement)?;
-        report.cycles = report.cycles.max(k + 1);
+        link.publish_sample(setpoint.as_ref(), sample.truth.as_ref(), &measurement)?;
+        self.report.cycles = self.report.cycles.max(k + 1);
         let mut gone = false;
         let received = match pacing {
             Pacing::Periodic(clock) => {
@@ -275,7 +353,7 @@ pub fn run_cycle<S: PlantSide, L: PlantLink>(
                 // not after the plant side's own work; then the period, then the rest.
                 let mut received =
                     link.wait_actuation(k, end_ns.saturating_sub(side.answer_reserve_ns()))?;
-                side.advance(setpoint.speed_ref_rad_s);
+                side.advance(setpoint.as_ref());
                 if received.is_none() {
                     received = link.wait_actuation(k, end_ns)?;
                 }
@@ -285,12 +363,12 @@ pub fn run_cycle<S: PlantSide, L: PlantLink>(
                 let end_ns = t_sample_ns.saturating_add(*period_ns);
                 let received =
                     link.wait_actuation(k, end_ns.saturating_sub(side.answer_reserve_ns()))?;
-                side.advance(setpoint.speed_ref_rad_s);
+                side.advance(setpoint.as_ref());
                 received
             }
             Pacing::Lockstep => {
                 // The plant side's period overlaps the controller's computation.
-                side.advance(setpoint.speed_ref_rad_s);
+                side.advance(setpoint.as_ref());
                 match wait_lockstep(link, k)? {
                     LockstepWait::Received(r) => Some(r),
                     LockstepWait::Gone => {
@@ -298,20 +376,27 @@ pub fn run_cycle<S: PlantSide, L: PlantLink>(
                         None
                     }
                     LockstepWait::Interrupted => {
-                        report.interrupted = true;
-                        break;
+                        self.report.interrupted = true;
+                        return Ok(Step::Finished);
                     }
                 }
             }
         };
         let answered = received.is_some();
-        side.commit(k, t_sample_ns, &setpoint, received, link)?;
-        open = Some((k, answered, gone));
-        next_k = k + 1;
+        side.commit(k, t_sample_ns, setpoint.as_ref(), received, link)?;
+        self.open = Some((k, answered, gone));
+        self.next_k = k + 1;
+        Ok(Step::Cycle(k))
     }
-    side.finish(&mut report, pacing);
-    report.loop_s = monotonic_now_ns().saturating_sub(loop_start_ns) as f64 * 1e-9;
-    Ok(report)
+
+    /// The run's report: the loop's counts and the side's counters.
+    pub fn finish<S: PlantSide>(&mut self, side: &mut S, pacing: &Pacing) -> PlantReport {
+        side.finish(&mut self.report, pacing);
+        self.report.loop_s = self.loop_start_ns.map_or(0.0, |start_ns| {
+            monotonic_now_ns().saturating_sub(start_ns) as f64 * 1e-9
+        });
+        self.report
+    }
 }
 
 /// Outcome of a lockstep wait.
@@ -321,11 +406,11 @@ enum LockstepWait {
     Interrupted,
 }
 
-/// Waits for actuation `seq` as long as the controller lives and answers within
-/// [`LOCKSTEP_ANSWER_TIMEOUT`].
+/// Waits for actuation `seq` as long as the controller lives and answers within the link's
+/// [`PlantLink::lockstep_answer_timeout_ns`].
 fn wait_lockstep(link: &mut impl PlantLink, seq: u64) -> Result<LockstepWait, PlantProcessError> {
     let start_ns = monotonic_now_ns();
-    let timeout_ns = LOCKSTEP_ANSWER_TIMEOUT.as_nanos() as u64;
+    let timeout_ns = link.lockstep_answer_timeout_ns();
     loop {
         let slice_end = monotonic_now_ns().saturating_add(LOCKSTEP_SLICE_NS);
         if let Some(r) = link.wait_actuation(seq, slice_end)? {
@@ -344,6 +429,7 @@ fn wait_lockstep(link: &mut impl PlantLink, seq: u64) -> Result<LockstepWait, Pl
 /// The emulator as the plant side of the process set: the [`Emulator`] (the same one
 /// `simulate` steps) and the deadline monitor, which decides what is applied over the next
 /// period (eq. 11; the miss policy; the safe state).
+#[derive(Debug, Clone)]
 pub struct EmulatorSide {
     emulator: Emulator,
     monitor: DeadlineMonitor,
@@ -358,21 +444,27 @@ pub struct EmulatorSide {
 }
 
 impl EmulatorSide {
-    /// The emulator side of `plant` (at its start) for `setup`'s run, paced by `pacing`.
-    pub fn new(setup: &ProcessSetup, plant: Plant, pacing: &Pacing) -> Self {
-        let run = &setup.config.run;
+    /// The emulator side of `plant` (at its start) for a run of `config` and `scenario`,
+    /// paced by `pacing`.
+    pub fn new(config: &Config, scenario: &Scenario, plant: Plant, pacing: &Pacing) -> Self {
+        let run = &config.run;
         Self {
             emulator: Emulator::new(plant),
             monitor: DeadlineMonitor::new(
-                pacing.budget_ns(setup),
+                pacing.budget_ns(run),
                 run.miss_policy,
                 run.max_consecutive_misses,
             ),
             received: None,
             t_sample_ns: 0,
             step_peak_ns: 0,
-            speed_ref_rad_s: setup.scenario.speed_ref_rad_s,
+            speed_ref_rad_s: scenario.speed_ref_rad_s,
         }
+    }
+
+    /// The emulator (sample k taken, period k not yet simulated).
+    pub fn emulator(&self) -> &Emulator {
+        &self.emulator
     }
 }
 
@@ -426,9 +518,10 @@ impl PlantSide for EmulatorSide {
             .saturating_add(STEP_RESERVE_MARGIN_NS)
     }
 
-    fn advance(&mut self, speed_ref_rad_s: f64) {
+    fn advance(&mut self, setpoint: Option<&Setpoint>) {
         let start_ns = monotonic_now_ns();
-        self.emulator.advance(speed_ref_rad_s);
+        self.emulator
+            .advance(setpoint.map_or(self.speed_ref_rad_s, |s| s.speed_ref_rad_s));
         let step_ns = monotonic_now_ns().saturating_sub(start_ns);
         // A peak that follows a longer step at once and otherwise decays by 1/64 per period
         // (a host stall during one step is forgotten within a few hundred periods).
@@ -439,7 +532,7 @@ impl PlantSide for EmulatorSide {
         &mut self,
         _seq: u64,
         t_sample_ns: u64,
-        _setpoint: &Setpoint,
+        _setpoint: Option<&Setpoint>,
         received: Option<Received>,
         _link: &mut L,
     ) -> Result<(), Self::Error> {

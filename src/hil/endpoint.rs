@@ -523,7 +523,7 @@ impl PlantLink for UdpLink {
 
     fn publish_sample(
         &mut self,
-        _setpoint: &Setpoint,
+        _setpoint: Option<&Setpoint>,
         truth: Option<&PlantTruth>,
         measurement: &Measurement,
     ) -> Result<(), PlantProcessError> {

@@ -239,12 +239,12 @@ pub trait PlantLink {
     /// Waits until the peers are connected (the controller, and the subscribers the link
     /// expects).
     fn connect(&mut self) -> Result<(), PlantProcessError>;
-    /// Publishes sample k: the scenario's setpoint, the plant's true state (if the plant
-    /// side has one: a board has none) and the measurement, in this order, and wakes the
-    /// controller side.
+    /// Publishes sample k: its setpoint (if the run's source has one), the plant's true
+    /// state (if the plant side has one: a board has none) and the measurement, in this
+    /// order, and wakes the controller side.
     fn publish_sample(
         &mut self,
-        setpoint: &Setpoint,
+        setpoint: Option<&Setpoint>,
         truth: Option<&PlantTruth>,
         measurement: &Measurement,
     ) -> Result<(), PlantProcessError>;
@@ -261,6 +261,11 @@ pub trait PlantLink {
     ) -> Result<Option<Received>, PlantProcessError>;
     /// Whether SIGINT or SIGTERM asked the process to stop.
     fn termination_requested(&self) -> bool;
+    /// In lockstep, how long the plant side waits for an actuation before it treats the
+    /// controller as gone, in ns.
+    fn lockstep_answer_timeout_ns(&self) -> u64 {
+        LOCKSTEP_ANSWER_TIMEOUT.as_nanos() as u64
+    }
     /// Whether the controller side is known to be gone (its process exited, or the link
     /// said goodbye).
     fn peer_gone(&self) -> bool;
@@ -389,11 +394,11 @@ impl PlantLink for IpcLink {
 
     fn publish_sample(
         &mut self,
-        setpoint: &Setpoint,
+        setpoint: Option<&Setpoint>,
         truth: Option<&PlantTruth>,
         measurement: &Measurement,
     ) -> Result<(), PlantProcessError> {
-        Ok(self.samples.publish(Some(setpoint), truth, measurement)?)
+        Ok(self.samples.publish(setpoint, truth, measurement)?)
     }
 
     fn publish_timing(&mut self, timing: &CycleTiming) -> Result<(), PlantProcessError> {
@@ -499,8 +504,8 @@ pub fn run_plant_loop(
     }
     let cycles = cycles.unwrap_or(cycle_count(&setup.scenario, plant.period_s()) as u64);
     let mut pacing = Pacing::own_clock(setup.config.run.mode, period_ns)?;
-    let mut side = EmulatorSide::new(setup, plant, &pacing);
-    run_cycle(setup, &mut side, link, &mut pacing, cycles)
+    let mut side = EmulatorSide::new(&setup.config, &setup.scenario, plant, &pacing);
+    run_cycle(&setup.scenario, &mut side, link, &mut pacing, cycles)
 }
 
 /// Waits for actuation `seq` until `deadline_ns`; older actuations (late answers) are

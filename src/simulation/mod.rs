@@ -33,19 +33,21 @@
 
 pub mod csv;
 pub mod emulator;
+pub mod in_process;
 pub mod metrics;
 
-use std::time::Instant;
-
 use rsm_config::{Config, ConfigError, ControllerKind, Scenario, VsiModel};
-use rsm_controller::actuation::elapsed_ns;
-use rsm_controller::{Controller, ControllerError, CurrentController, build_controller};
+use rsm_controller::{Controller, ControllerError, build_controller};
 use rsm_inverter::{disk_radius_v, is_in_safety_hexagon_dq};
 use rsm_ipc::{Actuation, ControllerState, Measurement, PlantTruth, Setpoint, actuation_status};
 use rsm_machine::fem::MachineData;
 use rsm_plant::{Plant, PlantError};
 
+use crate::hil::cycle::{CycleLoop, EmulatorSide, Pacing, Step};
+use crate::hil::plant::PlantProcessError;
+
 pub use emulator::{Emulator, zero_actuation};
+pub use in_process::InProcessLink;
 pub use metrics::{ComputeSummary, MetricsSettings, RunMetrics, StepMetrics, evaluate};
 
 /// Longest run [`Simulation::new`] accepts, in cycles (500 s at 4 kHz; the records of
@@ -81,6 +83,15 @@ pub enum SimulationError {
         cycles: u64,
         /// [`MAX_CYCLES`].
         max: u64,
+    },
+    /// A cycle failed (the in-process controller did not answer, which it always does).
+    #[error("cycle {seq} failed")]
+    Cycle {
+        /// The cycle.
+        seq: u64,
+        /// Why.
+        #[source]
+        source: PlantProcessError,
     },
 }
 
@@ -203,12 +214,18 @@ pub fn cycle_count(scenario: &Scenario, period_s: f64) -> f64 {
     }
 }
 
-/// The lockstep closed loop of one scenario (see the module documentation).
-#[derive(Debug, Clone)]
+/// The lockstep closed loop of one scenario (see the module documentation): the one
+/// plant-side cycle ([`crate::hil::cycle::CycleLoop`], lockstep pacing) of the emulator side
+/// ([`EmulatorSide`], as in the `plant` process) over a link to a controller called in place
+/// ([`InProcessLink`]).
+#[derive(Debug)]
 pub struct Simulation {
-    /// The plant side: the plant with sample `k` of the next cycle and `a_{k-1}`.
-    emulator: Emulator,
-    controller: Controller,
+    /// The plant side: the emulator with sample `k` of the next cycle and `a_{k-1}` (applied
+    /// when the next cycle closes cycle `k-1`).
+    side: EmulatorSide,
+    link: InProcessLink,
+    cycle_loop: CycleLoop,
+    pacing: Pacing,
     scenario: Scenario,
     period_s: f64,
     cycles: u64,
@@ -233,11 +250,13 @@ impl Simulation {
         }
         let plant = Plant::new(config, machine, scenario.speed_ref_rad_s)?;
         let controller = build_controller(config, machine)?;
-        Self::from_parts(plant, controller, scenario)
+        Self::from_parts(config, plant, controller, scenario)
     }
 
-    /// The closed loop of an already built plant (at its start) and controller.
+    /// The closed loop of an already built plant (at its start) and controller, with the
+    /// miss policy of `config` (never used: the in-process controller always answers).
     pub fn from_parts(
+        config: &Config,
         plant: Plant,
         controller: Controller,
         scenario: Scenario,
@@ -252,9 +271,13 @@ impl Simulation {
                 max: MAX_CYCLES,
             });
         }
+        let pacing = Pacing::Lockstep;
         Ok(Self {
-            emulator: Emulator::new(plant),
-            controller,
+            side: EmulatorSide::new(config, &scenario, plant, &pacing),
+            link: InProcessLink::new(controller),
+            // Also past the scenario's end ([`Simulation::step`]).
+            cycle_loop: CycleLoop::new(u64::MAX),
+            pacing,
             scenario,
             period_s,
             cycles: cycles as u64,
@@ -268,12 +291,12 @@ impl Simulation {
 
     /// The controller.
     pub fn controller(&self) -> &Controller {
-        &self.controller
+        self.link.controller()
     }
 
     /// The plant.
     pub fn plant(&self) -> &Plant {
-        self.emulator.plant()
+        self.side.emulator().plant()
     }
 
     /// The control period T_s in s.
@@ -288,7 +311,7 @@ impl Simulation {
 
     /// The index `k` of the next cycle.
     pub fn next_cycle(&self) -> u64 {
-        self.emulator.measurement().seq
+        self.side.emulator().measurement().seq
     }
 
     /// Whether every cycle of the scenario has run.
@@ -296,48 +319,46 @@ impl Simulation {
         self.next_cycle() >= self.cycles
     }
 
-    /// Runs cycle `k` (also past the scenario's end: the last torque holds). No allocation.
-    pub fn step(&mut self) -> CycleRecord {
-        let measurement = *self.emulator.measurement();
-        let truth = *self.emulator.truth();
-        let setpoint = setpoint_at(&self.scenario, measurement.seq, self.period_s);
-        let start = Instant::now();
-        let (actuation, state) = self.controller.feedback(&measurement, &setpoint);
-        let feedback_call_ns = elapsed_ns(start);
-        let start = Instant::now();
-        self.controller.prepare();
-        let prepare_call_ns = elapsed_ns(start);
-        // Period k with a_{k-1}; a_k over period k+1 (eq. 11).
-        self.emulator.advance(setpoint.speed_ref_rad_s);
-        self.emulator.apply(actuation);
-        CycleRecord {
-            measurement,
-            setpoint,
-            actuation,
-            state,
-            truth,
-            feedback_call_ns,
-            prepare_call_ns,
+    /// Runs cycle `k` (also past the scenario's end: the last torque holds): one step of the
+    /// plant-side cycle. No allocation.
+    pub fn step(&mut self) -> Result<CycleRecord, SimulationError> {
+        let seq = self.next_cycle();
+        let failed = |source| SimulationError::Cycle { seq, source };
+        match self.cycle_loop.step(
+            &self.scenario,
+            &mut self.side,
+            &mut self.link,
+            &mut self.pacing,
+        ) {
+            Ok(Step::Cycle(_)) => self
+                .link
+                .last_record()
+                .copied()
+                .ok_or_else(|| failed(PlantProcessError::Link("no sample published".into()))),
+            Ok(Step::Finished) => Err(failed(PlantProcessError::Link(
+                "the plant-side cycle ended".into(),
+            ))),
+            Err(source) => Err(failed(source)),
         }
     }
 
     /// Runs the remaining cycles of the scenario and returns the whole run.
-    pub fn run(mut self) -> SimulationRun {
+    pub fn run(mut self) -> Result<SimulationRun, SimulationError> {
         let remaining = self.cycles.saturating_sub(self.next_cycle());
         let mut records = Vec::with_capacity(usize::try_from(remaining).unwrap_or(0));
         while !self.is_finished() {
-            records.push(self.step());
+            records.push(self.step()?);
         }
-        SimulationRun {
-            controller: match self.controller {
+        Ok(SimulationRun {
+            controller: match self.controller() {
                 Controller::Nmpc(_) => ControllerKind::Nmpc,
                 Controller::Pi(_) => ControllerKind::Pi,
             },
-            vsi: self.emulator.plant().params().vsi,
+            vsi: self.plant().params().vsi,
             period_s: self.period_s,
             scenario: self.scenario,
             records,
-        }
+        })
     }
 }
 
@@ -362,7 +383,7 @@ pub fn simulate(
     machine: &MachineData,
     scenario: Scenario,
 ) -> Result<SimulationRun, SimulationError> {
-    Ok(Simulation::new(config, machine, scenario)?.run())
+    Simulation::new(config, machine, scenario)?.run()
 }
 
 /// The lowercase name of a controller kind, as in the configuration (`nmpc`, `pi`).

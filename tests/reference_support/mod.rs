@@ -59,7 +59,9 @@ pub fn reference_scenario(config: &Config) -> Result<Scenario, Box<dyn std::erro
 pub fn simulate_reference(config: &Config) -> Result<Vec<CycleRecord>, Box<dyn std::error::Error>> {
     let machine = MachineData::load(&config.machine.data_file)?;
     let mut simulation = Simulation::new(config, &machine, reference_scenario(config)?)?;
-    Ok((0..CYCLES).map(|_| simulation.step()).collect())
+    Ok((0..CYCLES)
+        .map(|_| simulation.step())
+        .collect::<Result<_, _>>()?)
 }
 
 /// `config` as the reference recording at `path` stores it: TOML with its paths relative

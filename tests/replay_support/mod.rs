@@ -49,7 +49,9 @@ pub fn paper_157_compressed(config: &Config, segment_s: f64) -> Scenario {
 /// The first `cycles` cycles of `scenario` on the bench of `config`.
 pub fn simulate_cycles(config: &Config, scenario: Scenario, cycles: u64) -> Vec<CycleRecord> {
     let mut simulation = Simulation::new(config, &machine(), scenario).expect("simulation");
-    (0..cycles).map(|_| simulation.step()).collect()
+    (0..cycles)
+        .map(|_| simulation.step().expect("cycle"))
+        .collect()
 }
 
 /// Records `records` of `config` at `path` (configuration paths absolute, as the
