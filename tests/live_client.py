@@ -27,6 +27,7 @@ import time
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 OP_MESSAGE_DATA = 0x01
+OP_TIME = 0x02
 CHANNELS = 6
 
 
@@ -79,7 +80,11 @@ def collect(url, out):
         pass
     messages = {}
     bad_frames = 0
+    times = []
     for frame in raw:
+        if len(frame) == 9 and frame[0] == OP_TIME:
+            times.append(struct.unpack_from("<Q", frame, 1)[0])
+            continue
         if len(frame) < 13 or frame[0] != OP_MESSAGE_DATA:
             bad_frames += 1
             continue
@@ -94,8 +99,10 @@ def collect(url, out):
             {
                 "subprotocol": ws.subprotocol,
                 "server_name": (server_info or {}).get("name"),
+                "capabilities": (server_info or {}).get("capabilities"),
                 "channels": list(channels.values()),
                 "messages": messages,
+                "times": times,
                 "bad_frames": bad_frames,
             },
             f,
@@ -109,7 +116,8 @@ def read(url):
     frames = 0
     try:
         while True:
-            if isinstance(ws.recv(), bytes):
+            msg = ws.recv()
+            if isinstance(msg, bytes) and msg[:1] == bytes([OP_MESSAGE_DATA]):
                 frames += 1
     except Exception:  # the server closed the connection at the end of the run
         pass
@@ -208,6 +216,18 @@ def compare(capture, recording):
             else:
                 t["different"] += 1
         report["topics"][topic] = t
+    # The server's clock (the `time` capability): the log times of the messages it sends,
+    # non-decreasing, at most one per broadcast interval.
+    times = cap.get("times", [])
+    log_times = {lt for msgs in cap["messages"].values() for lt, _ in msgs}
+    steps = [b - a for a, b in zip(times, times[1:])]
+    report["capabilities"] = cap.get("capabilities")
+    report["time"] = {
+        "count": len(times),
+        "monotonic": all(d >= 0 for d in steps),
+        "not_a_log_time": sum(1 for t in times if t not in log_times),
+        "min_step_ns": min(steps) if steps else None,
+    }
     print(json.dumps(report))
 
 

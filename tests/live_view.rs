@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use rsm_hil::hil::live::LIVE_BACKLOG_MESSAGES;
+use rsm_hil::hil::live::{LIVE_BACKLOG_MESSAGES, TIME_BROADCAST_INTERVAL_NS};
 use rsm_ipc::Stream;
 
 const TOPICS: [&str; 6] = [
@@ -218,6 +218,18 @@ fn live_messages_are_the_recorded_bytes() {
     let report = python_json(&compare);
     assert_eq!(report["subprotocol"], "foxglove.sdk.v1");
     assert_eq!(report["bad_frames"], 0);
+    // The viewer's clock is the messages' log time: the server has the `time` capability and
+    // broadcasts log times of what it sends, non-decreasing, one per interval at most.
+    let capabilities = report["capabilities"].as_array().expect("capabilities");
+    assert!(capabilities.iter().any(|c| c == "time"), "{report}");
+    let time = &report["time"];
+    assert!(time["count"].as_u64().unwrap_or(0) >= 10, "{time}");
+    assert_eq!(time["monotonic"], true, "{time}");
+    assert_eq!(time["not_a_log_time"], 0, "{time}");
+    assert!(
+        time["min_step_ns"].as_u64().unwrap_or(0) >= TIME_BROADCAST_INTERVAL_NS,
+        "{time}"
+    );
     let topics = report["topics"].as_object().expect("topics");
     assert_eq!(topics.len(), 6, "{report}");
     for topic in TOPICS {
@@ -526,4 +538,127 @@ fn a_replay_serves_the_recording() {
         assert_eq!(n("decoded"), n("received"), "{topic}: {t}");
         assert_eq!(n("identical"), n("received"), "{topic}: {t}");
     }
+}
+
+/// The shipped layout (`docs/foxglove-layout.json`) names what the streams carry: every plot
+/// path is a field of a live channel's schema (the recording's) or of a user script's
+/// output topic, every script reads live channels, and every panel carries its title for
+/// Foxglove (`foxglovePanelTitle`) and for Lichtblick (`lichtblickPanelTitle`, which
+/// Lichtblick 1.28 reads instead).
+#[test]
+fn the_shipped_layout_names_the_recorded_fields() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/foxglove-layout.json");
+    let text = std::fs::read_to_string(&path).expect("layout");
+    let layout: serde_json::Value = serde_json::from_str(&text).expect("layout JSON");
+    let quoted = |line: &str| {
+        line.split('"')
+            .skip(1)
+            .step_by(2)
+            .map(str::to_owned)
+            .collect::<Vec<_>>()
+    };
+    let mut script_outputs = Vec::new();
+    for (id, node) in layout["userNodes"].as_object().expect("userNodes") {
+        let source = node["sourceCode"].as_str().expect("sourceCode");
+        for line in source.lines() {
+            if line.starts_with("export const inputs") {
+                for input in quoted(line) {
+                    assert!(
+                        TOPICS.contains(&input.as_str()),
+                        "script {id} reads {input}"
+                    );
+                }
+            } else if line.starts_with("export const output") {
+                script_outputs.extend(quoted(line));
+            }
+        }
+    }
+    assert_eq!(script_outputs.len(), 2, "{script_outputs:?}");
+    let fields = |topic: &str| -> Vec<String> {
+        let stream = Stream::ALL
+            .into_iter()
+            .find(|&s| rsm_recordings::schema::topic(s) == topic)
+            .unwrap_or_else(|| panic!("no stream for {topic}"));
+        rsm_recordings::schema::stream_schema(stream)
+            .schema_text
+            .lines()
+            .filter_map(|l| l.split_whitespace().nth(1).map(str::to_owned))
+            .collect()
+    };
+    let mut checked = 0;
+    for (id, panel) in layout["configById"].as_object().expect("configById") {
+        let title = panel["foxglovePanelTitle"].as_str().unwrap_or("");
+        assert!(!title.is_empty(), "{id} has a title");
+        assert_eq!(panel["lichtblickPanelTitle"].as_str(), Some(title), "{id}");
+        let mut paths: Vec<&str> = panel["paths"]
+            .as_array()
+            .expect("paths")
+            .iter()
+            .filter_map(|p| p["value"].as_str())
+            .collect();
+        paths.extend(panel["xAxisPath"]["value"].as_str());
+        for p in paths {
+            let (topic, field) = p.split_once('.').unwrap_or_else(|| panic!("{id}: {p}"));
+            let field = field.split('[').next().unwrap_or(field);
+            if script_outputs.iter().any(|o| o == topic) {
+                continue;
+            }
+            assert!(TOPICS.contains(&topic), "{id}: {p} is not a live channel");
+            assert!(
+                fields(topic).iter().any(|f| f == field),
+                "{id}: {p}: no field {field} in {topic}'s schema"
+            );
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 13, "the plots read 13 recorded fields");
+}
+
+/// `run --live --live-wait` (the default on a terminal) starts the run only once a viewer
+/// subscribes: the live process listens, the controller and plant wait (seconds, not the
+/// launcher's 60 s ready limit), and the run starts and completes when a client
+/// subscribes, which then receives its samples. So a user has the time to open Foxglove.
+#[test]
+fn with_live_wait_the_run_starts_when_a_viewer_subscribes() {
+    let dir = hil_support::scratch_dir("live-wait");
+    let record = dir.join("run.mcap");
+    let port = free_port();
+    let address = format!("127.0.0.1:{port}");
+    let launcher = hil_support::spawn_run(&[
+        "--mode",
+        "lockstep",
+        "--duration",
+        "1",
+        "--record",
+        record.to_str().expect("utf-8 path"),
+        "--json",
+        "--live",
+        &address,
+        "--live-wait",
+    ]);
+    assert!(
+        hil_support::wait_for_child(launcher.id(), "live", Duration::from_secs(30)).is_some(),
+        "the live process starts"
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    for process in ["controller", "plant"] {
+        assert!(
+            hil_support::wait_for_child(launcher.id(), process, Duration::from_millis(50))
+                .is_none(),
+            "the {process} started before a viewer subscribed"
+        );
+    }
+    let (reader, reader_lines) = start_client(&["read", &format!("ws://{address}")]);
+    let run = launcher.wait_with_output().expect("rsm-hil run");
+    assert!(run.status.success(), "{}", stderr(&run));
+    assert!(
+        stderr(&run).contains("the run starts once a viewer subscribes"),
+        "{}",
+        stderr(&run)
+    );
+    let summary = hil_support::summary(&run);
+    assert_eq!(summary["cycles"], 4000);
+    let read = client_json(reader, reader_lines, Duration::from_secs(60));
+    // Six streams of 4000 cycles (the viewer subscribed before the first sample).
+    assert!(read["frames"].as_u64().unwrap_or(0) >= 6 * 4000, "{read}");
 }

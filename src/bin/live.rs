@@ -26,6 +26,10 @@ struct Cli {
     /// Send every N-th sample (by seq) of every stream.
     #[arg(long, value_name = "N", default_value_t = 1)]
     decimate: u64,
+    /// Print `ready` only once a viewer subscribes to a channel (the launcher starts the
+    /// run then).
+    #[arg(long)]
+    wait_for_viewer: bool,
 }
 
 fn main() -> ExitCode {
@@ -37,11 +41,22 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    let on_ready = |address: SocketAddr| {
+    let wait = cli.wait_for_viewer;
+    let on_listening = |address: SocketAddr| {
         eprintln!("live view: ws://{address}  open {}", app_url(address));
-        println!("{READY_LINE}");
+        if wait {
+            eprintln!("live view: the run starts once a viewer subscribes (Ctrl-C to cancel)");
+        }
     };
-    match run_live(&setup, cli.listen, cli.decimate, on_ready) {
+    let on_ready = || println!("{READY_LINE}");
+    match run_live(
+        &setup,
+        cli.listen,
+        cli.decimate,
+        wait,
+        on_listening,
+        on_ready,
+    ) {
         Ok(report) => {
             eprintln!(
                 "{LIVE_REPORT_PREFIX}{}",

@@ -94,6 +94,14 @@ pub struct RunArgs {
     #[arg(long, value_name = "N", requires = "live", default_value_t = 1,
           value_parser = clap::value_parser!(u64).range(1..))]
     pub live_decimate: u64,
+    /// With --live: start the run only once a viewer subscribes to a channel, so that there
+    /// is time to open it (the default when stdout is a terminal and without --json).
+    #[arg(long, requires = "live", conflicts_with = "live_no_wait")]
+    pub live_wait: bool,
+    /// With --live: start the run at once, with or without a viewer (the default when
+    /// stdout is not a terminal, or with --json).
+    #[arg(long, requires = "live")]
+    pub live_no_wait: bool,
     /// Run id: part of every service name of the run (default: a fresh one). A run id in
     /// use (another run's, or processes on its services) is refused, exit code 2.
     #[arg(long, value_name = "ID")]
@@ -208,6 +216,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 Some(LiveOptions {
                     address: address.clone(),
                     decimate: args.live_decimate,
+                    wait_for_viewer: args.live_wait
+                        || (!args.live_no_wait && !args.json && std::io::stdout().is_terminal()),
                 })
             }
             None => None,
@@ -255,7 +265,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     if let Some(f) = &outcome.failure {
         bail!(
-            "the {} process (pid {}) ended the run: {}{}",
+            "the {} process (pid {}) ended the run: {}{}{}",
             f.process,
             f.pid,
             f.status,
@@ -263,7 +273,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 .other_failures
                 .iter()
                 .map(|o| format!("; then {} {}", o.process, o.status))
-                .collect::<String>()
+                .collect::<String>(),
+            if outcome.summary.is_none() {
+                "; the recorder did not report a summary (the recorder's figures above are empty)"
+            } else {
+                ""
+            }
         );
     }
     if outcome.summary.is_none() {

@@ -46,6 +46,8 @@ pub const STOP_GRACE: Duration = Duration::from_millis(50);
 pub const FAILURE_GRACE: Duration = Duration::from_millis(5);
 /// How long the recorder gets between SIGTERM and SIGKILL (it finishes the file).
 pub const RECORDER_GRACE: Duration = Duration::from_secs(10);
+/// How long the launcher reads an exited child's stdout for its report line at most.
+pub const REPORT_LINE_TIMEOUT: Duration = Duration::from_secs(5);
 /// How long the plant gets to reach its safe state on its own after the controller died.
 pub const SAFE_STATE_GRACE: Duration = Duration::from_millis(40);
 /// How long a local `io-endpoint` gets to reach its safe state on its own after the bridge
@@ -80,6 +82,9 @@ pub struct LiveOptions {
     pub address: String,
     /// Send every N-th sample.
     pub decimate: u64,
+    /// Start the run only once a viewer subscribes (the launcher waits for it, without a
+    /// time limit, until a stop signal).
+    pub wait_for_viewer: bool,
 }
 
 /// How often the recorder reports the run so far when the launcher shows progress.
@@ -141,6 +146,9 @@ pub struct ProcessSpec {
     /// Whether the launcher waits for its `ready` line before it starts the next process
     /// (the clock's `ready` is not waited for: its loop starts once its peers connect).
     pub await_ready: bool,
+    /// How long its `ready` line may take ([`READY_TIMEOUT`]); `None`: as long as it takes,
+    /// until a stop signal (a live view waiting for its viewer).
+    pub ready_timeout: Option<Duration>,
     /// Whether a successful exit before the clock's is normal (a local `io-endpoint` ends
     /// when the bridge says BYE, possibly before the bridge itself has exited).
     pub may_end_first: bool,
@@ -432,7 +440,7 @@ impl Proc {
         Ok(self.status)
     }
 
-    fn wait_ready(&mut self) -> Result<(), LaunchError> {
+    fn wait_ready(&mut self, timeout: Option<Duration>) -> Result<(), LaunchError> {
         let start = Instant::now();
         loop {
             if let Ok(line) = self.lines.recv_timeout(Duration::from_millis(10)) {
@@ -447,10 +455,18 @@ impl Proc {
                     reason: describe(status),
                 });
             }
-            if start.elapsed() > READY_TIMEOUT {
+            if let Some(timeout) = timeout
+                && start.elapsed() > timeout
+            {
                 return Err(LaunchError::NotReady {
                     process: self.name,
-                    reason: format!("no `{READY_LINE}` within {} s", READY_TIMEOUT.as_secs()),
+                    reason: format!("no `{READY_LINE}` within {} s", timeout.as_secs()),
+                });
+            }
+            if STOP_REQUESTED.load(Ordering::SeqCst) {
+                return Err(LaunchError::NotReady {
+                    process: self.name,
+                    reason: "a stop signal came first".to_owned(),
                 });
             }
         }
@@ -492,11 +508,22 @@ impl Proc {
         Ok(())
     }
 
-    /// The last line the child printed (its JSON report), after it has exited.
+    /// The last line the child printed (its JSON report), after it has exited: every line
+    /// until its stdout is closed (the reader thread then ends), for at most
+    /// [`REPORT_LINE_TIMEOUT`] (a grandchild holding the pipe open). Not an idle timeout: on
+    /// a loaded host the reader thread may not run for a while, and a report line missed
+    /// here would be a run reported without its figures.
     fn report_line(&mut self) -> Option<String> {
-        while let Ok(line) = self.lines.recv_timeout(Duration::from_millis(200)) {
-            if !line.starts_with(PROGRESS_PREFIX) {
-                self.last_line = Some(line);
+        let deadline = Instant::now() + REPORT_LINE_TIMEOUT;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.lines.recv_timeout(left) {
+                Ok(line) => {
+                    if !line.starts_with(PROGRESS_PREFIX) {
+                        self.last_line = Some(line);
+                    }
+                }
+                Err(_) => break,
             }
         }
         self.last_line.take()
@@ -624,6 +651,7 @@ pub fn process_specs_with(
                 kind: ProcessKind::Peer,
                 stop_grace: STOP_GRACE * 20,
                 await_ready: true,
+                ready_timeout: Some(READY_TIMEOUT),
                 may_end_first: true,
             });
             Some(address)
@@ -647,6 +675,7 @@ pub fn process_specs_with(
         kind: ProcessKind::Sink,
         stop_grace: RECORDER_GRACE,
         await_ready: true,
+        ready_timeout: Some(READY_TIMEOUT),
         may_end_first: false,
     });
     if let Some(live) = &options.live {
@@ -657,6 +686,9 @@ pub fn process_specs_with(
             "--decimate".to_owned(),
             live.decimate.to_string(),
         ]);
+        if live.wait_for_viewer {
+            live_args.push("--wait-for-viewer".to_owned());
+        }
         specs.push(ProcessSpec {
             name: LIVE_NAME,
             program: bin(LIVE_NAME),
@@ -664,6 +696,7 @@ pub fn process_specs_with(
             kind: ProcessKind::Viewer,
             stop_grace: LIVE_GRACE,
             await_ready: true,
+            ready_timeout: (!live.wait_for_viewer).then_some(READY_TIMEOUT),
             may_end_first: true,
         });
     }
@@ -674,6 +707,7 @@ pub fn process_specs_with(
         kind: ProcessKind::Peer,
         stop_grace: STOP_GRACE * 20,
         await_ready: true,
+        ready_timeout: Some(READY_TIMEOUT),
         may_end_first: false,
     });
     let mut clock_args = text(common);
@@ -700,6 +734,7 @@ pub fn process_specs_with(
         kind: ProcessKind::Clock,
         stop_grace: STOP_GRACE,
         await_ready: false,
+        ready_timeout: Some(READY_TIMEOUT),
         may_end_first: false,
     });
     specs
@@ -735,7 +770,7 @@ fn start_set(specs: &[ProcessSpec]) -> Result<ProcessSet, LaunchError> {
             .collect();
         let result = Proc::spawn(spec, &args).and_then(|mut p| {
             if spec.await_ready
-                && let Err(e) = p.wait_ready()
+                && let Err(e) = p.wait_ready(spec.ready_timeout)
             {
                 let _ = p.stop(STOP_GRACE);
                 return Err(e);

@@ -24,6 +24,14 @@
 //! (`RawChannel::has_sinks`, which the server sets on a client's `subscribe`), so without
 //! a client the process only drains its buffers.
 //!
+//! # Time
+//!
+//! The server has the `time` capability and broadcasts the log time of the samples it sends
+//! (every [`TIME_BROADCAST_INTERVAL_NS`]): Foxglove and Lichtblick stamp each message with the
+//! last server time, so a live plot's time axis is the samples' log time, as when the
+//! recording is opened, even when the viewer falls behind (without it they stamp messages
+//! with their arrival, and a lagging viewer shows a torque step seconds late).
+//!
 //! # Protocol
 //!
 //! The foxglove 0.30 server speaks the subprotocols `foxglove.sdk.v1` and
@@ -54,6 +62,12 @@ pub const DEFAULT_LIVE_ADDRESS: &str = "127.0.0.1:8765";
 /// most about 1 MB per client (a queued message is its frame of at most 197 bytes in its
 /// own allocation).
 pub const LIVE_BACKLOG_MESSAGES: usize = 4096;
+/// Log time between two broadcasts of the server time (the `time` capability: the viewer's
+/// clock), in ns: 100 per second. The viewer stamps each message with the last time it got,
+/// so a plot's resolution is this interval. Time messages travel in a client's control
+/// queue of [`LIVE_BACKLOG_MESSAGES`], which the server does not thin out: a client that
+/// reads nothing for 41 s is disconnected.
+pub const TIME_BROADCAST_INTERVAL_NS: u64 = 10_000_000;
 /// Name of the live process (binary and iceoryx2 node).
 pub const LIVE_NAME: &str = "live";
 /// Prefix of the live process's report on stderr (the launcher owns its stdout).
@@ -63,6 +77,9 @@ pub const LIVE_REPORT_PREFIX: &str = "live: report ";
 const SHUTDOWN_WAIT: Duration = Duration::from_secs(1);
 /// How long a replay keeps the server up after its last message, so the queues drain.
 const REPLAY_LINGER: Duration = Duration::from_millis(500);
+/// After a viewer's first subscription, the time it gets to subscribe to the others before
+/// the samples start.
+const VIEWER_SUBSCRIBE_PAUSE: Duration = Duration::from_millis(100);
 
 /// The Foxglove app's address that opens the live view at `address`.
 pub fn app_url(address: SocketAddr) -> String {
@@ -113,6 +130,8 @@ pub struct LiveServer {
     decimate: u64,
     buffer: Vec<u8>,
     report: LiveReport,
+    /// The last server time broadcast (the `time` capability), in ns of log time.
+    last_time_ns: Option<u64>,
 }
 
 impl LiveServer {
@@ -143,6 +162,9 @@ impl LiveServer {
         let server = WebSocketServer::new()
             .context(&context)
             .name("rsm-hil")
+            // The viewer's clock is the samples' log time, the recording's time axis (without
+            // it, Foxglove and Lichtblick stamp each message with its arrival).
+            .capabilities([foxglove::websocket::Capability::Time])
             .bind(address.ip().to_string(), address.port())
             .message_backlog_size(LIVE_BACKLOG_MESSAGES)
             .start_blocking()
@@ -156,6 +178,7 @@ impl LiveServer {
             decimate,
             buffer: Vec::with_capacity(256),
             report: LiveReport::default(),
+            last_time_ns: None,
         })
     }
 
@@ -186,6 +209,15 @@ impl LiveServer {
         };
         if !channel.has_sinks() {
             return;
+        }
+        if self
+            .last_time_ns
+            .is_none_or(|t| log_time_ns >= t.saturating_add(TIME_BROADCAST_INTERVAL_NS))
+        {
+            if let Some(server) = &self.server {
+                server.broadcast_time(log_time_ns);
+            }
+            self.last_time_ns = Some(log_time_ns);
         }
         self.buffer.clear();
         encode_message(sample, &mut self.buffer);
@@ -260,13 +292,16 @@ pub fn live_cpus(rt: &rsm_config::RealtimeConfig) -> Vec<usize> {
 }
 
 /// Runs the live process of `setup`: subscribes, pins itself ([`live_cpus`]), starts the
-/// server on `address`, calls `on_ready` with the address it listens on, and serves until
-/// SIGINT/SIGTERM or until every publisher is gone.
+/// server on `address`, calls `on_listening` with the address it listens on, with
+/// `wait_for_viewer` waits until a client subscribes to a channel (or a stop signal comes),
+/// calls `on_ready`, and serves until SIGINT/SIGTERM or until every publisher is gone.
 pub fn run_live(
     setup: &ProcessSetup,
     address: SocketAddr,
     decimate: u64,
-    on_ready: impl FnOnce(SocketAddr),
+    wait_for_viewer: bool,
+    on_listening: impl FnOnce(SocketAddr),
+    on_ready: impl FnOnce(),
 ) -> Result<LiveReport, LiveError> {
     let node = IpcNode::new(LIVE_NAME, ServiceNames::new(setup.run_id.clone()))?;
     let inputs = Subscriptions::new(&node, SubscriberRole::Recorder, &Stream::ALL)?;
@@ -284,7 +319,18 @@ pub fn run_live(
         eprintln!("{LIVE_NAME}: warning: {w}");
     }
     let mut live = LiveServer::start(address, decimate)?;
-    on_ready(live.address());
+    on_listening(live.address());
+    if wait_for_viewer {
+        while !live.has_subscribers() {
+            if node.termination_requested() {
+                return Ok(live.stop());
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        // Let the client subscribe to the rest of the channels it asked for.
+        std::thread::sleep(VIEWER_SUBSCRIBE_PAUSE);
+    }
+    on_ready();
 
     inputs.drain_until_done(&node, &mut live, |_| {})?;
     Ok(live.stop())
@@ -367,7 +413,7 @@ pub fn serve_recording(
             std::thread::sleep(Duration::from_millis(10));
         }
         // Let the client subscribe to the rest of the channels it asked for.
-        std::thread::sleep(Duration::from_millis(100));
+        std::thread::sleep(VIEWER_SUBSCRIBE_PAUSE);
     }
     let speed = if speed.is_finite() && speed > 0.0 {
         speed
