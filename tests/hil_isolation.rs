@@ -230,6 +230,21 @@ fn foreign_actuation_publisher(run_id: &str) -> (IpcNode, rsm_ipc::Publisher<Act
     (node, publisher)
 }
 
+/// Once the intruder of [`foreign_actuation_publisher`] exists mid-run: the actuation
+/// publishers its node sees on the run (the run's controller and itself: 2, as the plant
+/// side must see them) and whether the launcher still runs. Printed, and checked, so that
+/// a failure says whether the run had ended before the intruder came (a race of the test)
+/// or the plant side missed a second publisher it could see.
+fn intruder_sees_the_run(node: &IpcNode, launcher: &mut Child) -> (usize, bool) {
+    let publishers = node
+        .subscriber::<Actuation>(SubscriberRole::RealTime)
+        .expect("subscriber")
+        .publisher_count();
+    let running = launcher.try_wait().expect("try_wait").is_none();
+    eprintln!("the intruder sees {publishers} actuation publishers; the run is live: {running}");
+    (publishers, running)
+}
+
 /// A second `Actuation` publisher appearing mid-run: the plant enters the safe state at
 /// the latest at the first cycle sampled after the publisher exists (the count is read
 /// every cycle), the run fails with the plant's exit code 3 and an error naming the cause
@@ -239,10 +254,11 @@ fn a_second_actuation_publisher_during_a_run_puts_the_plant_in_the_safe_state() 
     let dir = hil_support::scratch_dir("isolation-foreign-running");
     let id = run_id("foreign-running");
     let record = dir.join("run.mcap");
-    let launcher = start_run(&id, &record, &[]);
+    let mut launcher = start_run(&id, &record, &[]);
     let t_before_ns = monotonic_now_ns();
     let (node, publisher) = foreign_actuation_publisher(&id);
     let t_after_ns = monotonic_now_ns();
+    let (publishers, running) = intruder_sees_the_run(&node, &mut launcher);
     let (output, timed_out) = wait_with_timeout(launcher, Duration::from_secs(15));
     drop(publisher);
     drop(node);
@@ -250,6 +266,11 @@ fn a_second_actuation_publisher_during_a_run_puts_the_plant_in_the_safe_state() 
     assert!(
         !timed_out,
         "the run went on with a second publisher: {stderr}"
+    );
+    assert!(
+        publishers == 2 && running,
+        "the run had ended before the intruder existed (a race of the test): {publishers} \
+         publishers seen, launcher running {running}; {stderr}"
     );
     assert!(!output.status.success());
     assert!(
@@ -316,13 +337,14 @@ fn a_second_actuation_publisher_during_a_bridge_run_stops_it_in_the_safe_state()
     let dir = hil_support::scratch_dir("isolation-foreign-bridge");
     let id = run_id("foreign-bridge");
     let record = dir.join("run.mcap");
-    let launcher = start_run(&id, &record, &["--plant", "bridge"]);
+    let mut launcher = start_run(&id, &record, &["--plant", "bridge"]);
     let t_before_ns = monotonic_now_ns();
     let (node, publisher) = foreign_actuation_publisher(&id);
     eprintln!(
         "the second publisher exists after {:.2} ms",
         (monotonic_now_ns() - t_before_ns) as f64 * 1e-6
     );
+    let (publishers, running) = intruder_sees_the_run(&node, &mut launcher);
     let (output, timed_out) = wait_with_timeout(launcher, Duration::from_secs(15));
     drop(publisher);
     drop(node);
@@ -330,6 +352,11 @@ fn a_second_actuation_publisher_during_a_bridge_run_stops_it_in_the_safe_state()
     assert!(
         !timed_out,
         "the run went on with a second publisher: {stderr}"
+    );
+    assert!(
+        publishers == 2 && running,
+        "the run had ended before the intruder existed (a race of the test): {publishers} \
+         publishers seen, launcher running {running}; {stderr}"
     );
     assert!(
         !output.status.success(),
@@ -634,7 +661,8 @@ fn two_parallel_runs_are_each_bit_identical_to_simulate() {
         let scenario = config.load_scenario().expect("scenario");
         let run = Simulation::new(&config, &machine, scenario)
             .expect("simulation")
-            .run();
+            .run()
+            .expect("simulate");
         macro_rules! compare {
             ($t:ty, $field:ident) => {{
                 let hil = hil_support::stream_bits::<$t, _>(&recording, <$t>::value_bits);
