@@ -411,15 +411,17 @@ enum LockstepWait {
 fn wait_lockstep(link: &mut impl PlantLink, seq: u64) -> Result<LockstepWait, PlantProcessError> {
     let start_ns = monotonic_now_ns();
     let timeout_ns = link.lockstep_answer_timeout_ns();
+    let mut slice_end = start_ns.saturating_add(LOCKSTEP_SLICE_NS);
     loop {
-        let slice_end = monotonic_now_ns().saturating_add(LOCKSTEP_SLICE_NS);
         if let Some(r) = link.wait_actuation(seq, slice_end)? {
             return Ok(LockstepWait::Received(r));
         }
+        let now_ns = monotonic_now_ns();
         // A dead controller first: a stop signal may follow its death.
-        if link.peer_gone() || monotonic_now_ns().saturating_sub(start_ns) > timeout_ns {
+        if link.peer_gone() || now_ns.saturating_sub(start_ns) > timeout_ns {
             return Ok(LockstepWait::Gone);
         }
+        slice_end = now_ns.saturating_add(LOCKSTEP_SLICE_NS);
         if link.termination_requested() {
             return Ok(LockstepWait::Interrupted);
         }
@@ -439,6 +441,8 @@ pub struct EmulatorSide {
     t_sample_ns: u64,
     /// Decaying peak of the measured period simulation time (realtime answer window).
     step_peak_ns: u64,
+    /// Whether the step is timed (realtime only: lockstep has no answer window).
+    time_steps: bool,
     /// The speed reference of the scenario (the safe state's periods).
     speed_ref_rad_s: f64,
 }
@@ -458,6 +462,7 @@ impl EmulatorSide {
             received: None,
             t_sample_ns: 0,
             step_peak_ns: 0,
+            time_steps: !pacing.is_lockstep(),
             speed_ref_rad_s: scenario.speed_ref_rad_s,
         }
     }
@@ -519,9 +524,13 @@ impl PlantSide for EmulatorSide {
     }
 
     fn advance(&mut self, setpoint: Option<&Setpoint>) {
+        let speed_ref_rad_s = setpoint.map_or(self.speed_ref_rad_s, |s| s.speed_ref_rad_s);
+        if !self.time_steps {
+            self.emulator.advance(speed_ref_rad_s);
+            return;
+        }
         let start_ns = monotonic_now_ns();
-        self.emulator
-            .advance(setpoint.map_or(self.speed_ref_rad_s, |s| s.speed_ref_rad_s));
+        self.emulator.advance(speed_ref_rad_s);
         let step_ns = monotonic_now_ns().saturating_sub(start_ns);
         // A peak that follows a longer step at once and otherwise decays by 1/64 per period
         // (a host stall during one step is forgotten within a few hundred periods).

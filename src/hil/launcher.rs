@@ -972,3 +972,30 @@ pub fn sibling_bin_dir() -> std::io::Result<PathBuf> {
     let exe = std::env::current_exe()?;
     Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A child's report line is read until its stdout closes, not until the first pause: a
+    /// child (or, on a loaded host, the reader thread) silent for longer than a short idle
+    /// timeout still has its report taken (a report missed here was a run reported with an
+    /// empty summary: `safe_state` false after a safe state).
+    #[test]
+    fn the_report_line_is_read_until_the_child_closes_its_stdout() {
+        let spec = ProcessSpec {
+            name: "report-test",
+            program: PathBuf::from("sh"),
+            args: Vec::new(),
+            kind: ProcessKind::Sink,
+            stop_grace: STOP_GRACE,
+            await_ready: false,
+            ready_timeout: Some(READY_TIMEOUT),
+            may_end_first: false,
+        };
+        let script = "echo first; sleep 0.6; echo '{\"report\": 1}'";
+        let mut proc = Proc::spawn(&spec, &["-c".to_owned(), script.to_owned()]).expect("sh");
+        assert_eq!(proc.report_line().as_deref(), Some("{\"report\": 1}"));
+        let _ = proc.stop(STOP_GRACE);
+    }
+}
