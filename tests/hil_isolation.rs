@@ -230,18 +230,44 @@ fn foreign_actuation_publisher(run_id: &str) -> (IpcNode, rsm_ipc::Publisher<Act
     (node, publisher)
 }
 
-/// Once the intruder of [`foreign_actuation_publisher`] exists mid-run: the actuation
-/// publishers its node sees on the run (the run's controller and itself: 2, as the plant
-/// side must see them) and whether the launcher still runs. Printed, and checked, so that
-/// a failure says whether the run had ended before the intruder came (a race of the test)
-/// or the plant side missed a second publisher it could see.
-fn intruder_sees_the_run(node: &IpcNode, launcher: &mut Child) -> (usize, bool) {
-    let publishers = node
+/// The node of a mid-run intruder on `run_id` and its probe of the run's actuation stream,
+/// once the probe sees the run's controller publishing. [`start_run`]'s 20 kB of recording
+/// are reached by the file's attachments alone (`config/default.toml` is 14.5 kB), before
+/// any cycle: an intruder created then came during the start-up, and twice under load it
+/// saw only its own publisher, not the controller's (the premise of a mid-run test broken).
+fn intruder_node(run_id: &str) -> (IpcNode, rsm_ipc::Subscriber<Actuation>) {
+    let names = ServiceNames::new(RunId::new(run_id).expect("run id"));
+    let node = IpcNode::new("intruder", names).expect("node");
+    let probe = node
         .subscriber::<Actuation>(SubscriberRole::RealTime)
-        .expect("subscriber")
-        .publisher_count();
+        .expect("subscriber");
+    let start = Instant::now();
+    while probe.publisher_count() < 1 {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "the run's controller does not publish actuations"
+        );
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    (node, probe)
+}
+
+/// Once the intruder exists mid-run: the actuation publishers its probe sees (the run's
+/// controller and itself: 2, as the plant side must see them), their pids, and whether the
+/// launcher still runs. Printed and checked, so that a failure says whether the test raced
+/// (the run had ended) or the plant side missed a second publisher it could see.
+fn intruder_sees_the_run(
+    probe: &rsm_ipc::Subscriber<Actuation>,
+    launcher: &mut Child,
+) -> (usize, bool) {
+    let publishers = probe.publisher_count();
     let running = launcher.try_wait().expect("try_wait").is_none();
-    eprintln!("the intruder sees {publishers} actuation publishers; the run is live: {running}");
+    eprintln!(
+        "the intruder sees {publishers} actuation publishers (pids {:?}, the test is {}); the run \
+         is live: {running}",
+        probe.publisher_pids(),
+        std::process::id()
+    );
     (publishers, running)
 }
 
@@ -255,12 +281,14 @@ fn a_second_actuation_publisher_during_a_run_puts_the_plant_in_the_safe_state() 
     let id = run_id("foreign-running");
     let record = dir.join("run.mcap");
     let mut launcher = start_run(&id, &record, &[]);
+    let (node, probe) = intruder_node(&id);
     let t_before_ns = monotonic_now_ns();
-    let (node, publisher) = foreign_actuation_publisher(&id);
+    let publisher = node.publisher::<Actuation>().expect("publisher");
     let t_after_ns = monotonic_now_ns();
-    let (publishers, running) = intruder_sees_the_run(&node, &mut launcher);
+    let (publishers, running) = intruder_sees_the_run(&probe, &mut launcher);
     let (output, timed_out) = wait_with_timeout(launcher, Duration::from_secs(15));
     drop(publisher);
+    drop(probe);
     drop(node);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(
@@ -338,15 +366,17 @@ fn a_second_actuation_publisher_during_a_bridge_run_stops_it_in_the_safe_state()
     let id = run_id("foreign-bridge");
     let record = dir.join("run.mcap");
     let mut launcher = start_run(&id, &record, &["--plant", "bridge"]);
+    let (node, probe) = intruder_node(&id);
     let t_before_ns = monotonic_now_ns();
-    let (node, publisher) = foreign_actuation_publisher(&id);
+    let publisher = node.publisher::<Actuation>().expect("publisher");
     eprintln!(
         "the second publisher exists after {:.2} ms",
         (monotonic_now_ns() - t_before_ns) as f64 * 1e-6
     );
-    let (publishers, running) = intruder_sees_the_run(&node, &mut launcher);
+    let (publishers, running) = intruder_sees_the_run(&probe, &mut launcher);
     let (output, timed_out) = wait_with_timeout(launcher, Duration::from_secs(15));
     drop(publisher);
+    drop(probe);
     drop(node);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(

@@ -47,8 +47,10 @@ def connect(url, subprotocol, timeout_s):
             time.sleep(0.005)
 
 
-def subscribe_all(ws):
-    """Reads serverInfo and advertisements until every channel is known; subscribes."""
+def subscribe_all(ws, stage_s=None):
+    """Reads serverInfo and advertisements until every channel is known; subscribes (with
+    `stage_s`: to the first channel, then to the others `stage_s` later, as a layout whose
+    user scripts subscribe after its plots)."""
     channels = {}
     server_info = None
     while len(channels) < CHANNELS:
@@ -62,7 +64,12 @@ def subscribe_all(ws):
             for ch in obj["channels"]:
                 channels[ch["id"]] = ch
     subs = [{"id": i + 1, "channelId": cid} for i, cid in enumerate(sorted(channels))]
-    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+    if stage_s is None:
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+    else:
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs[:1]}))
+        time.sleep(float(stage_s))
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs[1:]}))
     by_sub = {s["id"]: channels[s["channelId"]] for s in subs}
     return server_info, channels, by_sub
 
@@ -110,18 +117,26 @@ def collect(url, out):
     print(json.dumps({"frames": len(raw), "bad_frames": bad_frames}))
 
 
-def read(url):
+def read(url, stage_s=None):
     ws = connect(url, SUBPROTOCOL, 120)
-    subscribe_all(ws)
+    _, _, by_sub = subscribe_all(ws, stage_s)
     frames = 0
+    per_topic = {}
     try:
         while True:
             msg = ws.recv()
             if isinstance(msg, bytes) and msg[:1] == bytes([OP_MESSAGE_DATA]):
                 frames += 1
+                ch = by_sub.get(struct.unpack_from("<I", msg, 1)[0])
+                if ch is not None:
+                    seq = struct.unpack_from("<Q", msg, 13 + 4)[0] if len(msg) >= 25 else None
+                    t = per_topic.setdefault(ch["topic"], {"frames": 0, "min_seq": seq})
+                    t["frames"] += 1
+                    if seq is not None and (t["min_seq"] is None or seq < t["min_seq"]):
+                        t["min_seq"] = seq
     except Exception:  # the server closed the connection at the end of the run
         pass
-    print(json.dumps({"frames": frames}))
+    print(json.dumps({"frames": frames, "per_topic": per_topic}))
 
 
 def stall(url, ready):
@@ -222,10 +237,13 @@ def compare(capture, recording):
     log_times = {lt for msgs in cap["messages"].values() for lt, _ in msgs}
     steps = [b - a for a, b in zip(times, times[1:])]
     report["capabilities"] = cap.get("capabilities")
+    # (A message whose log time was broadcast may be one the server dropped for a slow
+    # client: the times are checked against the span of the received log times.)
+    lo, hi = (min(log_times), max(log_times)) if log_times else (0, 0)
     report["time"] = {
         "count": len(times),
         "monotonic": all(d >= 0 for d in steps),
-        "not_a_log_time": sum(1 for t in times if t not in log_times),
+        "outside_log_times": sum(1 for t in times if not lo <= t <= hi),
         "min_step_ns": min(steps) if steps else None,
     }
     print(json.dumps(report))

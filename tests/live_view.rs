@@ -225,7 +225,7 @@ fn live_messages_are_the_recorded_bytes() {
     let time = &report["time"];
     assert!(time["count"].as_u64().unwrap_or(0) >= 10, "{time}");
     assert_eq!(time["monotonic"], true, "{time}");
-    assert_eq!(time["not_a_log_time"], 0, "{time}");
+    assert_eq!(time["outside_log_times"], 0, "{time}");
     assert!(
         time["min_step_ns"].as_u64().unwrap_or(0) >= TIME_BROADCAST_INTERVAL_NS,
         "{time}"
@@ -615,16 +615,18 @@ fn the_shipped_layout_names_the_recorded_fields() {
 }
 
 /// `run --live --live-wait` (the default on a terminal) starts the run only once a viewer
-/// subscribes: the live process listens, the controller and plant wait (seconds, not the
-/// launcher's 60 s ready limit), and the run starts and completes when a client
-/// subscribes, which then receives its samples. So a user has the time to open Foxglove.
+/// subscribes to every channel (or 30 s after its first subscription): the live process
+/// listens, the controller and plant wait (seconds, not the launcher's 60 s ready limit),
+/// and the run starts and completes once the client has subscribed to all six channels, in
+/// two steps 2 s apart, and it receives every sample. So a user has the time to open
+/// Foxglove, and a layout's scripts the time to subscribe.
 #[test]
 fn with_live_wait_the_run_starts_when_a_viewer_subscribes() {
     let dir = hil_support::scratch_dir("live-wait");
     let record = dir.join("run.mcap");
     let port = free_port();
     let address = format!("127.0.0.1:{port}");
-    let launcher = hil_support::spawn_run(&[
+    let mut launcher = hil_support::spawn_run(&[
         "--mode",
         "lockstep",
         "--duration",
@@ -635,20 +637,33 @@ fn with_live_wait_the_run_starts_when_a_viewer_subscribes() {
         "--live",
         &address,
         "--live-wait",
+        // 400 samples per stream, 2400 in all: less than the server's queue for the client
+        // holds, so none is dropped however slowly the client reads.
+        "--live-decimate",
+        "10",
     ]);
-    assert!(
-        hil_support::wait_for_child(launcher.id(), "live", Duration::from_secs(30)).is_some(),
-        "the live process starts"
-    );
+    let live_started =
+        hil_support::wait_for_child(launcher.id(), "live", Duration::from_secs(30)).is_some();
     std::thread::sleep(Duration::from_secs(2));
-    for process in ["controller", "plant"] {
-        assert!(
-            hil_support::wait_for_child(launcher.id(), process, Duration::from_millis(50))
-                .is_none(),
-            "the {process} started before a viewer subscribed"
-        );
+    let started_early: Vec<&str> = ["controller", "plant"]
+        .into_iter()
+        .filter(|p| {
+            hil_support::wait_for_child(launcher.id(), p, Duration::from_millis(50)).is_some()
+        })
+        .collect();
+    if !live_started || !started_early.is_empty() {
+        // A launcher waiting for a viewer waits for ever: stop it before failing.
+        hil_support::send_signal(launcher.id() as i32, libc::SIGINT);
+        let _ = launcher.wait();
     }
-    let (reader, reader_lines) = start_client(&["read", &format!("ws://{address}")]);
+    assert!(live_started, "the live process starts");
+    assert!(
+        started_early.is_empty(),
+        "{started_early:?} started before a viewer subscribed"
+    );
+    // The client subscribes to one channel, and to the five others 2 s later (as the
+    // shipped layout's user scripts do): the run waits for all six.
+    let (reader, reader_lines) = start_client(&["read", &format!("ws://{address}"), "2"]);
     let run = launcher.wait_with_output().expect("rsm-hil run");
     assert!(run.status.success(), "{}", stderr(&run));
     assert!(
@@ -659,6 +674,11 @@ fn with_live_wait_the_run_starts_when_a_viewer_subscribes() {
     let summary = hil_support::summary(&run);
     assert_eq!(summary["cycles"], 4000);
     let read = client_json(reader, reader_lines, Duration::from_secs(60));
-    // Six streams of 4000 cycles (the viewer subscribed before the first sample).
-    assert!(read["frames"].as_u64().unwrap_or(0) >= 6 * 4000, "{read}");
+    // Every sample sent of every stream from seq 0 on (every 10th of the 4000 cycles): the
+    // viewer had subscribed to all six channels before the first sample.
+    for topic in TOPICS {
+        let t = &read["per_topic"][topic];
+        assert_eq!(t["min_seq"], 0, "{topic}: {read}");
+        assert_eq!(t["frames"], 400, "{topic}: {read}");
+    }
 }

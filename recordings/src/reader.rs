@@ -122,7 +122,8 @@ pub struct Integrity {
     /// Messages in the summary that could not be read (0 for an intact file); unknown
     /// without a summary.
     pub messages_lost: Option<u64>,
-    /// Sequence numbers missing inside each stream (samples the recorder never received).
+    /// Sequence numbers missing inside each stream (samples never published, e.g. the
+    /// answers a realtime controller skipped, or lost by the recorder).
     pub missing_seq: BTreeMap<Stream, u64>,
     /// Samples whose `seq` did not exceed the previous one's, per stream.
     pub out_of_order_seq: BTreeMap<Stream, u64>,

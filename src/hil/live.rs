@@ -77,9 +77,13 @@ pub const LIVE_REPORT_PREFIX: &str = "live: report ";
 const SHUTDOWN_WAIT: Duration = Duration::from_secs(1);
 /// How long a replay keeps the server up after its last message, so the queues drain.
 const REPLAY_LINGER: Duration = Duration::from_millis(500);
-/// After a viewer's first subscription, the time it gets to subscribe to the others before
-/// the samples start.
+/// Once a viewer has subscribed, the pause before the samples start (its clock message
+/// goes out first).
 const VIEWER_SUBSCRIBE_PAUSE: Duration = Duration::from_millis(100);
+/// How long after a viewer's first subscription the samples wait for the rest of the
+/// channels to get a subscriber (a layout's scripts subscribe seconds after its plots: 17 s
+/// in a headless software-rendered Lichtblick on this machine).
+pub const VIEWER_SUBSCRIBE_GRACE: Duration = Duration::from_secs(30);
 
 /// The Foxglove app's address that opens the live view at `address`.
 pub fn app_url(address: SocketAddr) -> String {
@@ -195,6 +199,47 @@ impl LiveServer {
     /// Whether a client subscribes to at least one channel.
     pub fn has_subscribers(&self) -> bool {
         self.channels.iter().any(|(_, c)| c.has_sinks())
+    }
+
+    /// Channels with a subscribed client.
+    pub fn subscribed_channels(&self) -> usize {
+        self.channels.iter().filter(|(_, c)| c.has_sinks()).count()
+    }
+
+    /// Waits for a viewer before the samples start: until a client subscribes, then until
+    /// every channel has a subscriber or [`VIEWER_SUBSCRIBE_GRACE`] has passed since the
+    /// first subscription (a layout's user scripts subscribe to their inputs seconds after
+    /// its plots do: the shipped layout reads all six channels), then
+    /// [`VIEWER_SUBSCRIBE_PAUSE`]. The viewer's clock is set to `log_time_ns` (the log time
+    /// of what follows, or earlier) before any sample is sent, so no message reaches it
+    /// before its first time. Returns `false` if `stop` turned true first.
+    pub fn wait_for_viewer(&mut self, log_time_ns: u64, stop: &dyn Fn() -> bool) -> bool {
+        while !self.has_subscribers() {
+            if stop() {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let first = Instant::now();
+        while self.subscribed_channels() < self.channels.len()
+            && first.elapsed() < VIEWER_SUBSCRIBE_GRACE
+        {
+            if stop() {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        self.broadcast_time(log_time_ns);
+        std::thread::sleep(VIEWER_SUBSCRIBE_PAUSE);
+        true
+    }
+
+    /// Sets the viewers' clock to `log_time_ns` (the `time` capability).
+    fn broadcast_time(&mut self, log_time_ns: u64) {
+        if let Some(server) = &self.server {
+            server.broadcast_time(log_time_ns);
+        }
+        self.last_time_ns = Some(log_time_ns);
     }
 
     /// Sends `sample` with `log_time_ns` to the clients subscribed to its channel (nothing
@@ -320,15 +365,13 @@ pub fn run_live(
     }
     let mut live = LiveServer::start(address, decimate)?;
     on_listening(live.address());
-    if wait_for_viewer {
-        while !live.has_subscribers() {
-            if node.termination_requested() {
-                return Ok(live.stop());
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        // Let the client subscribe to the rest of the channels it asked for.
-        std::thread::sleep(VIEWER_SUBSCRIBE_PAUSE);
+    // The samples' log time is their drain instant: the clock now precedes all of them.
+    if wait_for_viewer
+        && !live.wait_for_viewer(rsm_ipc::monotonic_now_ns(), &|| {
+            node.termination_requested()
+        })
+    {
+        return Ok(live.stop());
     }
     on_ready();
 
@@ -405,15 +448,11 @@ pub fn serve_recording(
     stop: &dyn Fn() -> bool,
     on_progress: &mut dyn FnMut(u64),
 ) {
-    if wait_for_client {
-        while !live.has_subscribers() {
-            if stop() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        // Let the client subscribe to the rest of the channels it asked for.
-        std::thread::sleep(VIEWER_SUBSCRIBE_PAUSE);
+    let first_log_time_ns = merged_messages(recording)
+        .next()
+        .map_or(0, |m| m.log_time_ns);
+    if wait_for_client && !live.wait_for_viewer(first_log_time_ns, stop) {
+        return;
     }
     let speed = if speed.is_finite() && speed > 0.0 {
         speed

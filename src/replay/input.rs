@@ -90,8 +90,9 @@ pub fn damage_warnings(path: &Path, integrity: &Integrity) -> Vec<String> {
     for (stream, &missing) in &integrity.missing_seq {
         if missing > 0 {
             warnings.push(format!(
-                "recording {file}: stream {}: {missing} sequence numbers missing (samples the \
-                 recorder never received)",
+                "recording {file}: stream {}: {missing} sequence numbers missing (never \
+                 published, e.g. the answers of a realtime controller that skipped a late \
+                 measurement, or lost by the recorder)",
                 stream.name()
             ));
         }
