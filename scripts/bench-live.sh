@@ -13,6 +13,10 @@
 #
 #   scripts/bench-live.sh             # 4 runs of 60 s
 #   DURATION=20 scripts/bench-live.sh
+#   LIVE_DECIMATE=40 scripts/bench-live.sh   # --live-decimate 40 (watching advice)
+#   CASES="off reader" CLIENT_CPUS=0 scripts/bench-live.sh   # some cases; the client pinned
+#                                     # (taskset) off the controller's CPU, as a viewer on
+#                                     # another machine would be
 #
 # Needs the virtual environment of scripts/setup-python.sh (websockets) for the client.
 # Builds the release binaries first (BUILD=0: uses those in target/release). Recordings go to a temporary directory (removed at the
@@ -41,18 +45,22 @@ url="ws://127.0.0.1:$port"
 
 echo "| live view | cycles | misses | per 100k | p50 us | p99 us | p99.9 us | max us | messages read | live RssAnon peak MB | load avg |"
 echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
-for case in off none reader stalled; do
+client_prefix=()
+if [ -n "${CLIENT_CPUS:-}" ]; then client_prefix=(taskset -c "$CLIENT_CPUS"); fi
+for case in ${CASES:-off none reader stalled}; do
   live_args=()
   client_pid=""
   : >"$scratch/client.out"
-  if [ "$case" != off ]; then live_args=(--live "127.0.0.1:$port"); fi
+  if [ "$case" != off ]; then
+    live_args=(--live "127.0.0.1:$port" --live-decimate "${LIVE_DECIMATE:-1}")
+  fi
   case "$case" in
     reader)
-      "$python" "$client" read "$url" >"$scratch/client.out" 2>/dev/null &
+      "${client_prefix[@]}" "$python" "$client" read "$url" >"$scratch/client.out" 2>/dev/null &
       client_pid=$!
       ;;
     stalled)
-      "$python" "$client" stall "$url" "$scratch/ready" >/dev/null 2>&1 &
+      "${client_prefix[@]}" "$python" "$client" stall "$url" "$scratch/ready" >/dev/null 2>&1 &
       client_pid=$!
       ;;
   esac
