@@ -400,7 +400,7 @@ mod plant_side_cycle {
         let PlantProcessError::SafeState { seq, cause, .. } = error else {
             panic!("not the safe state: {error}");
         };
-        // Seen after sample FOREIGN_FROM was published: at the close of that cycle.
+        // Seen after sample FOREIGN_FROM was published: before its actuation is handed on.
         assert_eq!(seq, FOREIGN_FROM);
         assert_eq!(
             cause,
@@ -412,6 +412,19 @@ mod plant_side_cycle {
         let last = link.timings.last().expect("timings");
         assert_eq!(last.seq, seq);
         assert_ne!(last.flags & cycle_flags::SAFE_STATE, 0);
-        assert_eq!(last.flags & cycle_flags::HELD, 0, "it was answered");
+        // Its actuation came, but with a second publisher on the run it is not handed on:
+        // the cycle closes on the fallback, then the safe state.
+        assert_ne!(
+            last.flags & cycle_flags::HELD,
+            0,
+            "the actuation was handed on"
+        );
+        // Every earlier cycle was answered and applied.
+        assert!(
+            link.timings
+                .iter()
+                .filter(|t| t.seq < seq)
+                .all(|t| t.flags & cycle_flags::HELD == 0)
+        );
     }
 }

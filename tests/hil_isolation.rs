@@ -713,3 +713,106 @@ fn two_parallel_runs_are_each_bit_identical_to_simulate() {
         compare!(PlantTruth, truth);
     }
 }
+
+/// Marker duty of the actuations a start-up intruder publishes (no controller computes it).
+const INTRUDER_DUTY: f64 = 0.123_456_789;
+
+/// A second `Actuation` publisher that appears while a bridge run starts, at several
+/// instants from the launch on: the run is refused (a run id in use, or the plant side's
+/// refusal to start with two publishers) or ends in the safe state, or, if it completes,
+/// the intruder never saw the run's controller and none of its actuations (a marker duty,
+/// published every millisecond) reached the run's streams (the recording has them all).
+/// So however a foreign process comes in during the start-up, it never drives the machine
+/// unseen.
+#[test]
+fn a_second_actuation_publisher_during_the_start_up_never_drives_the_machine_unseen() {
+    for (i, delay_ms) in [0_u64, 5, 20, 50, 120, 300].into_iter().enumerate() {
+        let dir = hil_support::scratch_dir(&format!("isolation-startup-{i}"));
+        let id = run_id(&format!("startup-{i}"));
+        let record = dir.join("run.mcap");
+        let launcher = hil_support::spawn_run(&[
+            "--mode",
+            "lockstep",
+            "--controller",
+            "pi",
+            "--duration",
+            "20",
+            "--run-id",
+            &id,
+            "--record",
+            record.to_str().expect("utf-8 path"),
+            "--json",
+            "--plant",
+            "bridge",
+        ]);
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let intruder = {
+            let stop = std::sync::Arc::clone(&stop);
+            let id = id.clone();
+            std::thread::spawn(move || {
+                let names = ServiceNames::new(RunId::new(&id).expect("run id"));
+                let node = IpcNode::new("intruder", names).expect("node");
+                let probe = node
+                    .subscriber::<Actuation>(SubscriberRole::RealTime)
+                    .expect("subscriber");
+                let publisher = node.publisher::<Actuation>().expect("publisher");
+                let mut most_seen = 0;
+                let mut seq = 0;
+                while !stop.load(std::sync::atomic::Ordering::Acquire) {
+                    most_seen = most_seen.max(probe.publisher_count());
+                    let marker = Actuation {
+                        seq,
+                        duty_abc: [INTRUDER_DUTY; 3],
+                        ..Actuation::default()
+                    };
+                    let _ = publisher.publish(&marker);
+                    seq += 1;
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                most_seen
+            })
+        };
+        let (output, timed_out) = wait_with_timeout(launcher, Duration::from_secs(60));
+        stop.store(true, std::sync::atomic::Ordering::Release);
+        let most_seen = intruder.join().expect("intruder thread");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!timed_out, "delay {delay_ms} ms: the run went on: {stderr}");
+        let outcome = if stderr.contains("is in use") {
+            "run id in use"
+        } else if stderr.contains("refusing to start") {
+            "refused to start"
+        } else if stderr.contains("a second Actuation publisher appeared") {
+            "safe state"
+        } else {
+            "none of these"
+        };
+        let refused = outcome != "none of these";
+        eprintln!(
+            "delay {delay_ms} ms: exit {:?}, {outcome}; the intruder saw at most {most_seen} \
+             publishers",
+            output.status.code()
+        );
+        if output.status.success() {
+            assert!(
+                most_seen < 2,
+                "delay {delay_ms} ms: the run completed though the intruder published beside \
+                 its controller: {stderr}"
+            );
+            let recording = read_recording(&record).expect("recording");
+            let marked = recording
+                .samples::<Actuation>()
+                .filter(|a| a.duty_abc[0] == INTRUDER_DUTY)
+                .count();
+            assert_eq!(
+                marked, 0,
+                "delay {delay_ms} ms: the intruder's actuations are on the run's stream"
+            );
+        } else {
+            assert!(
+                refused,
+                "delay {delay_ms} ms: the run failed for another reason: {stderr}"
+            );
+        }
+    }
+}

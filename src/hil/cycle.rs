@@ -21,7 +21,9 @@
 //!    arrives or the controller is gone); the side simulates period k
 //!    ([`PlantSide::advance`]: the emulator with actuation k-1, eq. 11; a board runs on its
 //!    own) and takes actuation k for period k+1 ([`PlantSide::commit`]: the emulator keeps it,
-//!    the bridge sends it as ACT k).
+//!    the bridge sends it as ACT k). A second `Actuation` publisher seen before the commit
+//!    (or during a lockstep wait, whose one-sample buffer its samples could fill) hands
+//!    nothing on: cycle k closes at once in the safe state.
 //!
 //! The loop allocates nothing and never blocks on a subscriber; a lockstep run is
 //! bit-identical to `simulate` because the emulator side calls the same
@@ -312,12 +314,9 @@ impl CycleLoop {
             let (mut timing, mut verdict) = side.close(seq, gone);
             // Exactly one controller drives the machine: a second actuation publisher is a
             // safe-state cause of its own (whatever actuation arrived is not applied).
-            if let Some(publishers) = link.foreign_actuation_publishers() {
+            if let Some(reason) = foreign_publisher(link) {
                 timing.flags |= cycle_flags::SAFE_STATE;
-                verdict = Verdict::SafeState(SafeStateReason::ForeignActuationPublisher {
-                    publishers,
-                    pids: link.actuation_publisher_pids(),
-                });
+                verdict = Verdict::SafeState(reason);
             }
             link.publish_timing(&timing)?;
             if let Verdict::SafeState(reason) = verdict {
@@ -375,6 +374,7 @@ impl CycleLoop {
                         gone = true;
                         None
                     }
+                    LockstepWait::Foreign => None,
                     LockstepWait::Interrupted => {
                         self.report.interrupted = true;
                         return Ok(Step::Finished);
@@ -382,6 +382,17 @@ impl CycleLoop {
                 }
             }
         };
+        // Exactly one controller drives the machine: while a second actuation publisher is
+        // on the run, no actuation is handed on (whichever publisher sent it), and cycle k
+        // closes at once in the safe state (a board would otherwise get ACT k before the
+        // check of the next close; a lockstep wait would otherwise not end).
+        if let Some(reason) = foreign_publisher(link) {
+            side.commit(k, t_sample_ns, setpoint.as_ref(), None, link)?;
+            let (mut timing, _) = side.close(k, false);
+            timing.flags |= cycle_flags::SAFE_STATE;
+            link.publish_timing(&timing)?;
+            return Err(side.enter_safe_state(k, reason, link, pacing));
+        }
         let answered = received.is_some();
         side.commit(k, t_sample_ns, setpoint.as_ref(), received, link)?;
         self.open = Some((k, answered, gone));
@@ -399,10 +410,24 @@ impl CycleLoop {
     }
 }
 
+/// The safe-state cause when more than one process publishes actuations on the run (the
+/// count is a counter in shared memory; the pids are read only then).
+fn foreign_publisher(link: &impl PlantLink) -> Option<SafeStateReason> {
+    link.foreign_actuation_publishers().map(|publishers| {
+        SafeStateReason::ForeignActuationPublisher {
+            publishers,
+            pids: link.actuation_publisher_pids(),
+        }
+    })
+}
+
 /// Outcome of a lockstep wait.
 enum LockstepWait {
     Received(Received),
     Gone,
+    /// A second actuation publisher is on the run (its samples may also take the place of
+    /// the controller's in a one-sample buffer).
+    Foreign,
     Interrupted,
 }
 
@@ -415,6 +440,9 @@ fn wait_lockstep(link: &mut impl PlantLink, seq: u64) -> Result<LockstepWait, Pl
     loop {
         if let Some(r) = link.wait_actuation(seq, slice_end)? {
             return Ok(LockstepWait::Received(r));
+        }
+        if link.foreign_actuation_publishers().is_some() {
+            return Ok(LockstepWait::Foreign);
         }
         let now_ns = monotonic_now_ns();
         // A dead controller first: a stop signal may follow its death.
