@@ -10,7 +10,9 @@
 #
 #   scripts/bench-bridge.sh              # 2 runs of 60 s, the default wait strategy (yield)
 #   DURATION=10 ROUNDS=3 scripts/bench-bridge.sh
-#   STRATEGY=spin scripts/bench-bridge.sh   # run.wait.realtime for both
+#   STRATEGY=spin PLACEMENT=none scripts/bench-bridge.sh   # run.wait.realtime for both and
+#                                        # run.realtime.placement (a polling wait needs CPUs of
+#                                        # their own for the two sides: "none")
 set -euo pipefail
 cd "$(dirname "$0")/.."
 duration="${DURATION:-60}"
@@ -22,8 +24,9 @@ trap 'rm -rf "$scratch"' EXIT
 config="$scratch/config.toml"
 "$bin" config check config/default.toml |
   sed -e "s/^max_consecutive_misses = .*/max_consecutive_misses = 1000000/" \
-      -e "s/^realtime = .*/realtime = \"${STRATEGY:-yield}\"/" >"$config"
-echo "CPU: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), $(nproc) CPUs; wait strategy ${STRATEGY:-yield}"
+      -e "s/^realtime = .*/realtime = \"${STRATEGY:-yield}\"/" \
+      -e "s/^placement = .*/placement = \"${PLACEMENT:-shared_cpu}\"/" >"$config"
+echo "CPU: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ *//'), $(nproc) CPUs; wait strategy ${STRATEGY:-yield}, placement ${PLACEMENT:-shared_cpu}"
 echo "| plant side | cycles | misses per 100k | turnaround p50 us | p99 | p99.9 | max | wire in p50 / p99 us | wire out p50 / p99 us | load avg |"
 echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
 for round in $(seq "$rounds"); do

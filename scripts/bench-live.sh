@@ -3,20 +3,26 @@
 # seconds (default 60), one run after the other:
 #   - without --live (the reference),
 #   - with --live and no client,
-#   - with --live and a client reading every message of every channel,
-#   - with --live and a stalled client (subscribes to every channel, never reads).
+#   - with --live and a client reading every message of every channel (Python `websockets`),
+#   - with --live and a lean client reading every message (RFC 6455 by hand, a few per cent
+#     of a CPU: the server's cost without most of the client's, as a viewer on another
+#     machine),
+#   - with --live and a stalled client (subscribes to every channel, never reads),
+#   - without --live, with a CPU-bound process where the client runs (the control: what any
+#     load on the other CPU costs the real-time one on this machine).
 # Prints one Markdown table row per run: cycles, deadline misses (and per 100k cycles),
 # turnaround p50/p99/p99.9/max, messages the client read, the live process's peak RssAnon,
 # and the load average at the start of the run (the VM is shared: read the rows together).
 # As scripts/bench-realtime.sh it raises run.max_consecutive_misses to 1000000, so a host
 # stall is counted and survived.
 #
-#   scripts/bench-live.sh             # 4 runs of 60 s
+#   scripts/bench-live.sh             # 6 runs of 60 s
 #   DURATION=20 scripts/bench-live.sh
 #   LIVE_DECIMATE=40 scripts/bench-live.sh   # --live-decimate 40 (watching advice)
-#   CASES="off reader" CLIENT_CPUS=0 scripts/bench-live.sh   # some cases; the client pinned
-#                                     # (taskset) off the controller's CPU, as a viewer on
-#                                     # another machine would be
+#   CASES="off reader" CLIENT_CPUS=0 scripts/bench-live.sh   # some cases; the CPUs of the
+#                                     # client and of this script (default: all but the
+#                                     # highest, the controller's; CLIENT_CPUS= : no pinning)
+#   CONFIG=my.toml scripts/bench-live.sh     # another configuration (default config/default.toml)
 #
 # Needs the virtual environment of scripts/setup-python.sh (websockets) for the client.
 # Builds the release binaries first (BUILD=0: uses those in target/release). Recordings go to a temporary directory (removed at the
@@ -38,29 +44,45 @@ cleanup() {
 }
 trap cleanup EXIT
 config="$scratch/config.toml"
-"$bin" config check config/default.toml |
+"$bin" config check "${CONFIG:-config/default.toml}" |
   sed -e "s/^max_consecutive_misses = .*/max_consecutive_misses = 1000000/" >"$config"
 port="$("$python" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
 url="ws://127.0.0.1:$port"
 
 echo "| live view | cycles | misses | per 100k | p50 us | p99 us | p99.9 us | max us | messages read | live RssAnon peak MB | load avg |"
 echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+# The benchmark's own processes (this script's sampling loop and the client) run off the CPU
+# of plant and controller (the highest one: run.realtime.placement = "shared_cpu"); when the
+# other CPU is busy, the scheduler would put every new process of the script on the real-time
+# one, where it preempts the controller for milliseconds (measured: such a run missed as often
+# as with a CPU-bound process beside it). The run itself keeps every CPU the script had.
+all_cpus="$("$python" -c 'import os; print(",".join(map(str, sorted(os.sched_getaffinity(0)))))')"
+client_cpus="${CLIENT_CPUS-$("$python" -c 'import os; c = sorted(os.sched_getaffinity(0)); print(",".join(map(str, c[:-1])))')}"
 client_prefix=()
-if [ -n "${CLIENT_CPUS:-}" ]; then client_prefix=(taskset -c "$CLIENT_CPUS"); fi
-for case in ${CASES:-off none reader stalled}; do
+if [ -n "$client_cpus" ]; then
+  client_prefix=(taskset -c "$client_cpus")
+  taskset -pc "$client_cpus" $$ >/dev/null
+fi
+for case in ${CASES:-off none reader lean stalled busy}; do
   live_args=()
   client_pid=""
   : >"$scratch/client.out"
-  if [ "$case" != off ]; then
+  if [ "$case" != off ] && [ "$case" != busy ]; then
     live_args=(--live "127.0.0.1:$port" --live-decimate "${LIVE_DECIMATE:-1}")
   fi
   case "$case" in
-    reader)
-      "${client_prefix[@]}" "$python" "$client" read "$url" >"$scratch/client.out" 2>/dev/null &
+    reader | lean)
+      mode=read
+      if [ "$case" = lean ]; then mode=lean; fi
+      "${client_prefix[@]}" "$python" "$client" "$mode" "$url" >"$scratch/client.out" 2>/dev/null &
       client_pid=$!
       ;;
     stalled)
       "${client_prefix[@]}" "$python" "$client" stall "$url" "$scratch/ready" >/dev/null 2>&1 &
+      client_pid=$!
+      ;;
+    busy)
+      "${client_prefix[@]}" "$python" -c 'while True: pass' &
       client_pid=$!
       ;;
   esac
@@ -69,7 +91,7 @@ for case in ${CASES:-off none reader stalled}; do
     sleep 1
   fi
   load="$(cut -d' ' -f1 /proc/loadavg)"
-  "$bin" run --config "$config" --mode realtime --duration "$duration" \
+  taskset -c "$all_cpus" "$bin" run --config "$config" --mode realtime --duration "$duration" \
     --record "$scratch/run.mcap" --json "${live_args[@]}" \
     >"$scratch/summary" 2>"$scratch/stderr" &
   run_pid=$!
@@ -89,7 +111,7 @@ for case in ${CASES:-off none reader stalled}; do
     exit 1
   }
   if [ -n "$client_pid" ]; then
-    if [ "$case" = stalled ]; then kill "$client_pid" 2>/dev/null || true; fi
+    if [ "$case" = stalled ] || [ "$case" = busy ]; then kill "$client_pid" 2>/dev/null || true; fi
     wait "$client_pid" 2>/dev/null || true
     client_pid=""
   fi
@@ -101,12 +123,14 @@ s = json.loads(open(summary_path).read().strip().splitlines()[-1])
 t = s["turnaround_us"]
 per_100k = s["deadline_misses"] * 1e5 / max(s["cycles"], 1)
 label = {"off": "off (no --live)", "none": "--live, no client",
-         "reader": "--live, client reading", "stalled": "--live, stalled client"}[case]
+         "reader": "--live, client reading",
+         "lean": "--live, lean client reading", "stalled": "--live, stalled client",
+         "busy": "off, a CPU-bound process on the client's CPU"}[case]
 read = "-"
 lines = open(client_path).read().strip().splitlines()
-if case == "reader" and lines:
+if case in ("reader", "lean") and lines:
     read = str(json.loads(lines[-1])["frames"])
-rss = "-" if case == "off" else f"{int(peak_kb) / 1024:.1f}"
+rss = "-" if case in ("off", "busy") else f"{int(peak_kb) / 1024:.1f}"
 print(f"| {label} | {s['cycles']} | {s['deadline_misses']} | {per_100k:.0f} | "
       f"{t['p50']:.1f} | {t['p99']:.1f} | {t['p999']:.1f} | {t['max']:.0f} | {read} | {rss} | {load} |")
 PY

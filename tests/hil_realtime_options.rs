@@ -223,3 +223,67 @@ fn cpu_lists_parse_as_the_kernel_writes_them() {
     assert_eq!(cpu_list("1"), vec![1]);
     assert_eq!(cpu_list("0,2-4,7"), vec![0, 2, 3, 4, 7]);
 }
+
+/// The CPU lists of every thread of process `pid` (`/proc/PID/task/*/status`).
+fn thread_cpus(pid: u32) -> Vec<Vec<usize>> {
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return Vec::new();
+    };
+    tasks
+        .flatten()
+        .filter_map(|task| std::fs::read_to_string(task.path().join("status")).ok())
+        .filter_map(|status| {
+            status
+                .lines()
+                .find_map(|line| line.strip_prefix("Cpus_allowed_list:"))
+                .map(cpu_list)
+        })
+        .collect()
+}
+
+/// Once the set is started, the launcher (`rsm-hil run`, every thread of it) keeps off the
+/// CPU of plant and controller: under the default shared-CPU placement it runs on the
+/// recorder's CPUs, all but the highest. A waking unpinned task would otherwise be put on
+/// the real-time CPU whenever the others are busy (a viewer on the same machine).
+#[test]
+fn the_launcher_keeps_off_the_real_time_cpu() {
+    let allowed = allowed_cpus().expect("this thread's affinity");
+    let expected = match allowed.split_last() {
+        Some((_, others)) if !others.is_empty() => others.to_vec(),
+        _ => allowed.clone(),
+    };
+    let dir = hil_support::scratch_dir("launcher-cpus");
+    let record = dir.join("run.mcap");
+    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_rsm-hil"));
+    command
+        .args(["run", "--config"])
+        .arg(hil_support::default_config())
+        .args(["--duration", "3", "--json", "--record"])
+        .arg(&record)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let launcher = command.spawn().expect("rsm-hil run");
+    let pid = launcher.id();
+    let plant = hil_support::wait_for_child(pid, "plant", Duration::from_secs(60));
+    // The launcher pins itself right after starting the plant, its last process.
+    let start = Instant::now();
+    let mut seen = thread_cpus(pid);
+    while start.elapsed() < Duration::from_secs(20)
+        && (seen.is_empty() || seen.iter().any(|cpus| *cpus != expected))
+    {
+        std::thread::sleep(Duration::from_millis(5));
+        seen = thread_cpus(pid);
+    }
+    let output = launcher.wait_with_output().expect("launcher");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "the run: {stderr}");
+    assert!(plant.is_some(), "the plant started");
+    assert!(
+        !seen.is_empty(),
+        "no /proc reading of the launcher's threads"
+    );
+    assert!(
+        seen.iter().all(|cpus| *cpus == expected),
+        "launcher threads' CPUs {seen:?}, expected {expected:?} (allowed {allowed:?}); stderr: {stderr}"
+    );
+}

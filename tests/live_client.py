@@ -10,6 +10,9 @@ Modes (each prints one JSON object on stdout):
                        the connection, write them to OUT (JSON)
   read URL             subscribe to every channel, read and count every message until the
                        server closes the connection (the benchmark's reading client)
+  lean URL             as `read`, with RFC 6455 spoken by hand on a plain socket: a reader
+                       that costs a few per cent of a CPU at full rate (the `websockets`
+                       client costs about 30 %), standing for a viewer on another machine
   stall URL READY      subscribe to every channel, touch READY, then never read again
   refused URL PROTO    connect offering only the subprotocol PROTO; report the server's answer
   compare OUT MCAP     decode every collected message with mcap_ros2's decoder (the one that
@@ -139,6 +142,133 @@ def read(url, stage_s=None):
     print(json.dumps({"frames": frames, "per_topic": per_topic}))
 
 
+def lean_connect(url, subprotocol, timeout_s):
+    """Opens the WebSocket by hand (RFC 6455 handshake, offering `subprotocol`); returns the
+    socket and the bytes that came after the server's handshake."""
+    import base64
+    import socket
+
+    host, port = url.removeprefix("ws://").rstrip("/").rsplit(":", 1)
+    print("connecting", flush=True)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            sock = socket.create_connection((host, int(port)), timeout=5)
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.005)
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall(
+        (
+            f"GET / HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n"
+            f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+            f"Sec-WebSocket-Protocol: {subprotocol}\r\n\r\n"
+        ).encode()
+    )
+    buf = b""
+    while b"\r\n\r\n" not in buf:
+        data = sock.recv(4096)
+        if not data:
+            raise ConnectionError(f"{url}: connection closed during the handshake")
+        buf += data
+    head, rest = buf.split(b"\r\n\r\n", 1)
+    status = head.split(b"\r\n", 1)[0].decode("latin-1")
+    if " 101 " not in status:
+        raise ConnectionError(f"{url}: handshake refused: {status}")
+    sock.settimeout(None)
+    return sock, bytearray(rest)
+
+
+def lean_send(sock, opcode, data):
+    """Sends one masked client frame (RFC 6455 5.3)."""
+    mask = os.urandom(4)
+    n = len(data)
+    if n < 126:
+        head = bytes([0x80 | opcode, 0x80 | n])
+    elif n < 65536:
+        head = bytes([0x80 | opcode, 0x80 | 126]) + struct.pack(">H", n)
+    else:
+        head = bytes([0x80 | opcode, 0x80 | 127]) + struct.pack(">Q", n)
+    sock.sendall(head + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(data)))
+
+
+def lean_frames(sock, buf, keep):
+    """Yields (opcode, payload) for every server frame until the server closes the
+    connection; of a binary frame only its first `keep` bytes (the rest is read and
+    dropped). Answers pings."""
+    pos = 0
+    while True:
+        while len(buf) - pos >= 2:
+            first, n = buf[pos], buf[pos + 1] & 0x7F
+            head = 2
+            if n == 126:
+                head = 4
+                if len(buf) - pos < head:
+                    break
+                n = struct.unpack_from(">H", buf, pos + 2)[0]
+            elif n == 127:
+                head = 10
+                if len(buf) - pos < head:
+                    break
+                n = struct.unpack_from(">Q", buf, pos + 2)[0]
+            if len(buf) - pos < head + n:
+                break
+            opcode = first & 0x0F
+            if not first & 0x80 or opcode == 0:
+                raise ValueError("fragmented frame: the server sends whole messages")
+            end = pos + head + min(n, keep) if opcode == 0x2 else pos + head + n
+            payload = bytes(buf[pos + head : end])
+            pos += head + n
+            if opcode == 0x9:
+                lean_send(sock, 0xA, payload)
+                continue
+            yield opcode, payload
+        del buf[:pos]
+        pos = 0
+        data = sock.recv(1 << 20)
+        if not data:
+            return
+        buf += data
+
+
+def lean(url):
+    sock, buf = lean_connect(url, SUBPROTOCOL, 120)
+    # Opcode, u32 subscription id, u64 log time, CDR header, u64 seq: 25 bytes.
+    frames_in = lean_frames(sock, buf, 25)
+    channels = {}
+    for opcode, payload in frames_in:
+        if opcode == 0x1:
+            obj = json.loads(payload)
+            if obj.get("op") == "advertise":
+                for ch in obj["channels"]:
+                    channels[ch["id"]] = ch
+            if len(channels) >= CHANNELS:
+                break
+    subs = [{"id": i + 1, "channelId": cid} for i, cid in enumerate(sorted(channels))]
+    lean_send(sock, 0x1, json.dumps({"op": "subscribe", "subscriptions": subs}).encode())
+    by_sub = {s["id"]: channels[s["channelId"]]["topic"] for s in subs}
+    frames = 0
+    per_topic = {}
+    for opcode, payload in frames_in:
+        if opcode == 0x8:
+            break
+        if opcode != 0x2 or payload[:1] != bytes([OP_MESSAGE_DATA]) or len(payload) < 25:
+            continue
+        frames += 1
+        sub_id = struct.unpack_from("<I", payload, 1)[0]
+        seq = struct.unpack_from("<Q", payload, 17)[0]
+        topic = by_sub.get(sub_id)
+        if topic is None:
+            continue
+        t = per_topic.setdefault(topic, {"frames": 0, "min_seq": seq, "max_seq": seq})
+        t["frames"] += 1
+        t["min_seq"] = min(t["min_seq"], seq)
+        t["max_seq"] = max(t["max_seq"], seq)
+    print(json.dumps({"frames": frames, "per_topic": per_topic}))
+
+
 def stall(url, ready):
     ws = connect(url, SUBPROTOCOL, 120)
     subscribe_all(ws)
@@ -251,7 +381,7 @@ def compare(capture, recording):
 
 def main():
     mode, *args = sys.argv[1:]
-    {"collect": collect, "read": read, "stall": stall, "refused": refused, "compare": compare}[mode](*args)
+    {"collect": collect, "read": read, "lean": lean, "stall": stall, "refused": refused, "compare": compare}[mode](*args)
 
 
 if __name__ == "__main__":

@@ -614,19 +614,14 @@ fn the_shipped_layout_names_the_recorded_fields() {
     assert_eq!(checked, 13, "the plots read 13 recorded fields");
 }
 
-/// `run --live --live-wait` (the default on a terminal) starts the run only once a viewer
-/// subscribes to every channel (or 30 s after its first subscription): the live process
-/// listens, the controller and plant wait (seconds, not the launcher's 60 s ready limit),
-/// and the run starts and completes once the client has subscribed to all six channels, in
-/// two steps 2 s apart, and it receives every sample. So a user has the time to open
-/// Foxglove, and a layout's scripts the time to subscribe.
-#[test]
-fn with_live_wait_the_run_starts_when_a_viewer_subscribes() {
-    let dir = hil_support::scratch_dir("live-wait");
-    let record = dir.join("run.mcap");
-    let port = free_port();
-    let address = format!("127.0.0.1:{port}");
-    let mut launcher = hil_support::spawn_run(&[
+/// Starts a lockstep run of 1 s (4000 cycles) recorded in a scratch directory named `name`
+/// with `--live` on a free port and `--live-wait`, every 10th sample sent: 400 per stream,
+/// 2400 in all, fewer than the server's queue for a client holds, so none is dropped
+/// however slowly the client reads. Returns the launcher and the live address.
+fn spawn_waiting_run(name: &str) -> (Child, String) {
+    let record = hil_support::scratch_dir(name).join("run.mcap");
+    let address = format!("127.0.0.1:{}", free_port());
+    let launcher = hil_support::spawn_run(&[
         "--mode",
         "lockstep",
         "--duration",
@@ -637,11 +632,21 @@ fn with_live_wait_the_run_starts_when_a_viewer_subscribes() {
         "--live",
         &address,
         "--live-wait",
-        // 400 samples per stream, 2400 in all: less than the server's queue for the client
-        // holds, so none is dropped however slowly the client reads.
         "--live-decimate",
         "10",
     ]);
+    (launcher, address)
+}
+
+/// `run --live --live-wait` (the default on a terminal) starts the run only once a viewer
+/// subscribes to every channel (or 30 s after its first subscription): the live process
+/// listens, the controller and plant wait (seconds, not the launcher's 60 s ready limit),
+/// and the run starts and completes once the client has subscribed to all six channels, in
+/// two steps 2 s apart, and it receives every sample. So a user has the time to open
+/// Foxglove, and a layout's scripts the time to subscribe.
+#[test]
+fn with_live_wait_the_run_starts_when_a_viewer_subscribes() {
+    let (mut launcher, address) = spawn_waiting_run("live-wait");
     let live_started =
         hil_support::wait_for_child(launcher.id(), "live", Duration::from_secs(30)).is_some();
     std::thread::sleep(Duration::from_secs(2));
@@ -680,5 +685,26 @@ fn with_live_wait_the_run_starts_when_a_viewer_subscribes() {
         let t = &read["per_topic"][topic];
         assert_eq!(t["min_seq"], 0, "{topic}: {read}");
         assert_eq!(t["frames"], 400, "{topic}: {read}");
+    }
+}
+
+/// The benchmark's lean reader (`live_client.py lean`: RFC 6455 by hand on a socket, the
+/// reading client that costs the live host almost nothing) reads every message of a run:
+/// with `--live-wait` the run starts once it has subscribed to all six channels, and it
+/// counts all 400 samples sent of each stream (every 10th of 4000 cycles), seq 0 to 3990.
+#[test]
+fn the_lean_benchmark_client_reads_every_message() {
+    let (launcher, address) = spawn_waiting_run("live-lean");
+    let (reader, reader_lines) = start_client(&["lean", &format!("ws://{address}")]);
+    let run = launcher.wait_with_output().expect("rsm-hil run");
+    assert!(run.status.success(), "{}", stderr(&run));
+    assert_eq!(hil_support::summary(&run)["cycles"], 4000);
+    let read = client_json(reader, reader_lines, Duration::from_secs(60));
+    assert_eq!(read["frames"], 2400, "{read}");
+    for topic in TOPICS {
+        let t = &read["per_topic"][topic];
+        assert_eq!(t["frames"], 400, "{topic}: {read}");
+        assert_eq!(t["min_seq"], 0, "{topic}: {read}");
+        assert_eq!(t["max_seq"], 3990, "{topic}: {read}");
     }
 }

@@ -47,6 +47,19 @@ pub enum WaitStrategy {
     SleepSpin,
 }
 
+impl WaitStrategy {
+    /// The strategy's name in the configuration file.
+    pub const fn name(self) -> &'static str {
+        match self {
+            WaitStrategy::Yield => "yield",
+            WaitStrategy::Futex => "futex",
+            WaitStrategy::Event => "event",
+            WaitStrategy::Spin => "spin",
+            WaitStrategy::SleepSpin => "sleep_spin",
+        }
+    }
+}
+
 /// Where the processes of a run are placed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -222,6 +235,26 @@ pub struct RealtimeConfig {
     pub recorder_cpus: Vec<usize>,
 }
 
+impl RealtimeConfig {
+    /// The settings that put plant and controller on one and the same CPU for sure, as the
+    /// configuration writes them: the shared-CPU placement with neither CPU list given, or
+    /// both lists the same single CPU. `None` when they may run on different CPUs.
+    pub fn one_cpu_for_plant_and_controller(&self) -> Option<String> {
+        if self.placement == Placement::SharedCpu
+            && self.plant_cpus.is_empty()
+            && self.controller_cpus.is_empty()
+        {
+            return Some("run.realtime.placement = \"shared_cpu\"".to_owned());
+        }
+        match (self.plant_cpus.as_slice(), self.controller_cpus.as_slice()) {
+            ([plant], [controller]) if plant == controller => Some(format!(
+                "run.realtime.plant_cpus = controller_cpus = [{plant}]"
+            )),
+            _ => None,
+        }
+    }
+}
+
 impl Default for RealtimeConfig {
     fn default() -> Self {
         Self {
@@ -336,6 +369,32 @@ impl RunConfig {
                 "\"sleep_spin\"",
                 "is not available in lockstep (no expected instant): use yield, futex, event or spin",
             );
+        }
+        // A busy-polling side never gives up its CPU: on the CPU it shares with the other
+        // side, that side runs only when the scheduler preempts the poller (milliseconds),
+        // and every cycle misses its deadline (measured: turnaround 4.3 ms at 4 kHz).
+        if let Some(setting) = self.realtime.one_cpu_for_plant_and_controller() {
+            // (`sleep_spin` in lockstep is a problem of its own, above.)
+            for (name, strategy) in [
+                ("realtime", self.wait.realtime),
+                ("lockstep", self.wait.lockstep),
+            ] {
+                let polls = strategy == WaitStrategy::Spin
+                    || (name == "realtime" && strategy == WaitStrategy::SleepSpin);
+                if polls {
+                    s.problem(
+                        name,
+                        format!("{:?}", strategy.name()),
+                        format!(
+                            "busy-polls, and {setting} puts plant and controller on one CPU, where \
+                             the polling side starves the other: use \"yield\" or \"futex\", or \
+                             give plant and controller CPUs of their own \
+                             (run.realtime.placement = \"none\", or different \
+                             run.realtime.plant_cpus and controller_cpus)"
+                        ),
+                    );
+                }
+            }
         }
         let mut s = checker.section("run.bridge");
         s.int_range("silence_periods", self.bridge.silence_periods, 1, 1_000_000);

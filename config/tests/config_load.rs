@@ -204,3 +204,93 @@ fn problems_of_a_changed_configuration() {
         "controller.nmpc.shooting_intervals = 0: must be in 1..=20"
     );
 }
+
+/// A busy-polling wait (`spin`, realtime `sleep_spin`) where plant and controller surely
+/// share one CPU (the default shared-CPU placement, or both CPU lists the same single CPU)
+/// is a problem of the wait's key: the poller would starve the other side and every cycle
+/// would miss (measured 4.3 ms turnaround at 4 kHz). On CPUs of their own it is none, and
+/// the default waits are none on the shared CPU.
+#[test]
+fn a_busy_polling_wait_on_a_shared_cpu_is_a_problem() {
+    use rsm_config::{Placement, WaitStrategy};
+    let dir = TestDir::with_data_files("polling-shared");
+    let path = dir.write("c.toml", "");
+    let base = Config::load(&path).expect("valid");
+    assert_eq!(base.run.realtime.placement, Placement::SharedCpu);
+    assert!(base.problems().is_empty());
+    let shared = "run.realtime.placement = \"shared_cpu\"";
+    for (realtime, lockstep, key, value) in [
+        (
+            WaitStrategy::Spin,
+            WaitStrategy::Yield,
+            "run.wait.realtime",
+            "\"spin\"",
+        ),
+        (
+            WaitStrategy::SleepSpin,
+            WaitStrategy::Yield,
+            "run.wait.realtime",
+            "\"sleep_spin\"",
+        ),
+        (
+            WaitStrategy::Yield,
+            WaitStrategy::Spin,
+            "run.wait.lockstep",
+            "\"spin\"",
+        ),
+    ] {
+        let mut config = base.clone();
+        config.run.wait.realtime = realtime;
+        config.run.wait.lockstep = lockstep;
+        let problems = config.problems();
+        assert_eq!(problems.len(), 1, "{problems:?}");
+        assert_eq!(problems[0].key, key);
+        assert_eq!(problems[0].value, value);
+        assert!(problems[0].reason.contains(shared), "{}", problems[0]);
+        // The same single CPU in both lists.
+        config.run.realtime.plant_cpus = vec![1];
+        config.run.realtime.controller_cpus = vec![1];
+        let problems = config.problems();
+        assert_eq!(problems.len(), 1, "{problems:?}");
+        assert!(
+            problems[0]
+                .reason
+                .contains("run.realtime.plant_cpus = controller_cpus = [1]"),
+            "{}",
+            problems[0]
+        );
+        // CPUs of their own: no problem.
+        config.run.realtime.controller_cpus = vec![0];
+        assert_eq!(config.problems(), [], "plant [1], controller [0]");
+        config.run.realtime.plant_cpus.clear();
+        config.run.realtime.controller_cpus.clear();
+        config.run.realtime.placement = Placement::None;
+        assert_eq!(config.problems(), [], "placement none");
+    }
+    for strategy in [
+        WaitStrategy::Yield,
+        WaitStrategy::Futex,
+        WaitStrategy::Event,
+    ] {
+        let mut config = base.clone();
+        config.run.wait.realtime = strategy;
+        config.run.wait.lockstep = strategy;
+        assert_eq!(config.problems(), [], "{strategy:?} on the shared CPU");
+    }
+}
+
+/// Each strategy's name is the one the configuration file spells.
+#[test]
+fn wait_strategy_names_are_the_toml_names() {
+    use rsm_config::WaitStrategy;
+    for strategy in [
+        WaitStrategy::Yield,
+        WaitStrategy::Futex,
+        WaitStrategy::Event,
+        WaitStrategy::Spin,
+        WaitStrategy::SleepSpin,
+    ] {
+        let toml_value = toml::Value::try_from(strategy).expect("serializes");
+        assert_eq!(toml_value.as_str(), Some(strategy.name()));
+    }
+}

@@ -104,34 +104,85 @@ pub fn lock_memory() -> Setup {
 /// Restricts the calling thread to the CPUs `cpus` (its affinity mask is exactly that set;
 /// the kernel schedules it on any of them). An empty list changes nothing.
 pub fn pin_to_cpus(cpus: &[usize]) -> Result<Setup, RealtimeError> {
+    let set = cpu_set(cpus)?;
+    if cpus.is_empty() {
+        return Ok(Setup::Applied);
+    }
+    Ok(match set_affinity(0, &set) {
+        Ok(()) => Setup::Applied,
+        Err(errno) => degraded(
+            format!("affinity to CPUs [{}]", list(cpus)),
+            errno,
+            "the thread may run on any CPU",
+        ),
+    })
+}
+
+/// Restricts every thread of the calling process to the CPUs `cpus` (threads started later
+/// inherit the mask of the thread that starts them): for a process that is not real-time
+/// and must keep off the CPU of the real-time ones, whatever thread of it wakes up. An
+/// empty list changes nothing.
+pub fn pin_process_to_cpus(cpus: &[usize]) -> Result<Setup, RealtimeError> {
+    let set = cpu_set(cpus)?;
+    if cpus.is_empty() {
+        return Ok(Setup::Applied);
+    }
+    let refused = |errno| {
+        degraded(
+            format!("affinity of every thread to CPUs [{}]", list(cpus)),
+            errno,
+            "the process's threads may run on any CPU",
+        )
+    };
+    let tasks = match std::fs::read_dir("/proc/self/task") {
+        Ok(tasks) => tasks,
+        Err(e) => return Ok(refused(e.raw_os_error().unwrap_or(0))),
+    };
+    for task in tasks.flatten() {
+        let Some(tid) = task
+            .file_name()
+            .to_str()
+            .and_then(|t| t.parse::<libc::pid_t>().ok())
+        else {
+            continue;
+        };
+        match set_affinity(tid, &set) {
+            Ok(()) => {}
+            // A thread that ended since the listing.
+            Err(libc::ESRCH) => {}
+            Err(errno) => return Ok(refused(errno)),
+        }
+    }
+    Ok(Setup::Applied)
+}
+
+/// The kernel's CPU set of `cpus`.
+fn cpu_set(cpus: &[usize]) -> Result<libc::cpu_set_t, RealtimeError> {
     let max = libc::CPU_SETSIZE as usize;
     if let Some(&cpu) = cpus.iter().find(|&&cpu| cpu >= max) {
         return Err(RealtimeError::InvalidCpu { cpu, max });
-    }
-    if cpus.is_empty() {
-        return Ok(Setup::Applied);
     }
     // SAFETY: an all-zero cpu_set_t is the empty set; CPU_SET stays inside it (cpu < max).
     let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
     for &cpu in cpus {
         unsafe { libc::CPU_SET(cpu, &mut set) };
     }
-    // SAFETY: `set` is a valid cpu_set_t of the size passed; pid 0 is the calling thread.
-    let rc = unsafe { libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set) };
-    Ok(if rc == 0 {
-        Setup::Applied
-    } else {
-        let list = cpus
-            .iter()
-            .map(usize::to_string)
-            .collect::<Vec<_>>()
-            .join(", ");
-        degraded(
-            format!("affinity to CPUs [{list}]"),
-            last_errno(),
-            "the thread may run on any CPU",
-        )
-    })
+    Ok(set)
+}
+
+/// `sched_setaffinity` of thread `tid` (0: the calling thread); the errno on failure.
+fn set_affinity(tid: libc::pid_t, set: &libc::cpu_set_t) -> Result<(), i32> {
+    // SAFETY: `set` is a valid cpu_set_t of the size passed.
+    let rc = unsafe { libc::sched_setaffinity(tid, size_of::<libc::cpu_set_t>(), set) };
+    if rc == 0 { Ok(()) } else { Err(last_errno()) }
+}
+
+/// `0, 2, 3` for the CPUs 0, 2 and 3.
+fn list(cpus: &[usize]) -> String {
+    cpus.iter()
+        .map(usize::to_string)
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The CPUs the calling thread may run on (its affinity mask), or `None` if it cannot be
@@ -227,6 +278,10 @@ mod tests {
         );
         assert!(matches!(
             pin_to_cpus(&[0, libc::CPU_SETSIZE as usize]),
+            Err(RealtimeError::InvalidCpu { .. })
+        ));
+        assert!(matches!(
+            pin_process_to_cpus(&[libc::CPU_SETSIZE as usize]),
             Err(RealtimeError::InvalidCpu { .. })
         ));
     }

@@ -565,7 +565,9 @@ pub fn describe(status: ExitStatus) -> String {
     }
 }
 
-/// Runs the process set as `options` say; returns when every process has exited.
+/// Runs the process set as `options` say; returns when every process has exited. Once the
+/// set is started, every thread of the calling process keeps off the real-time CPU
+/// ([`crate::hil::setup::tool_cpus`]; a warning on stderr if the system refuses).
 pub fn launch(options: &LaunchOptions) -> Result<RunOutcome, LaunchError> {
     launch_observed(options, None)
 }
@@ -790,6 +792,22 @@ fn start_set(specs: &[ProcessSpec]) -> Result<ProcessSet, LaunchError> {
     Ok(ProcessSet { procs: started })
 }
 
+/// Pins every thread of the launcher to the tool CPUs ([`crate::hil::setup::tool_cpus`]):
+/// from here on it only supervises, and a wake-up of it (the status line, a child's output)
+/// on the real-time CPU would preempt the controller. The children keep their own masks.
+/// When the other CPUs are busy (a viewer on this machine) the scheduler puts a waking
+/// unpinned task on the real-time CPU, where it runs for milliseconds before the controller
+/// gets the CPU back (measured: such tasks made most of the misses of a run with a reading
+/// live client, `scripts/bench-live.sh`).
+fn keep_off_the_real_time_cpu(rt: &rsm_config::RealtimeConfig) {
+    let cpus = crate::hil::setup::tool_cpus(rt);
+    match rsm_ipc::realtime::pin_process_to_cpus(&cpus) {
+        Ok(rsm_ipc::realtime::Setup::Applied) => {}
+        Ok(rsm_ipc::realtime::Setup::Degraded(w)) => eprintln!("rsm-hil run: warning: {w}"),
+        Err(e) => eprintln!("rsm-hil run: warning: {e}"),
+    }
+}
+
 fn launch_with(
     options: &LaunchOptions,
     run_id: &RunId,
@@ -804,6 +822,7 @@ fn launch_with(
     ];
     let specs = process_specs_with(options, &common, on_progress.is_some());
     let mut set = start_set(&specs)?;
+    keep_off_the_real_time_cpu(&options.config.run.realtime);
     let start = Instant::now();
     let pids = set.procs.iter().map(|p| (p.name, p.pid())).collect();
     let (failure, interrupted, stop_ms) = set.supervise(on_progress)?;

@@ -12,8 +12,8 @@
 //! so the real-time processes never wait for it: a publisher discards the oldest sample of a
 //! full buffer. It runs with normal scheduling, on the recorder's CPUs
 //! (`run.realtime.recorder_cpus`, or the placement's choice for the recorder) or, if plant or
-//! controller have CPU lists, off theirs ([`live_cpus`]); the server's threads inherit that
-//! affinity.
+//! controller have CPU lists, off theirs ([`crate::hil::setup::tool_cpus`]); the server's
+//! threads inherit that affinity.
 //!
 //! # Bounded per client, nothing encoded without a client
 //!
@@ -304,39 +304,7 @@ impl SampleSink for LiveServer {
     }
 }
 
-/// The CPUs of the live process: `run.realtime.recorder_cpus` if set; otherwise, when the
-/// controller (or the plant) is pinned, the allowed CPUs without the controller's and the
-/// plant's (without the controller's only, if that leaves none); otherwise the placement's
-/// choice for the recorder ([`crate::hil::setup::placed_cpus`]).
-pub fn live_cpus(rt: &rsm_config::RealtimeConfig) -> Vec<usize> {
-    if !rt.recorder_cpus.is_empty() {
-        return rt.recorder_cpus.clone();
-    }
-    if rt.controller_cpus.is_empty() && rt.plant_cpus.is_empty() {
-        // The placement's choice for the recorder (`shared_cpu`: off plant and controller).
-        return crate::hil::setup::placed_cpus(
-            rt,
-            crate::hil::setup::Role::Recorder,
-            rsm_ipc::realtime::allowed_cpus().as_deref(),
-        );
-    }
-    let allowed = rsm_ipc::realtime::allowed_cpus().unwrap_or_default();
-    let off = |busy: &[&Vec<usize>]| -> Vec<usize> {
-        allowed
-            .iter()
-            .copied()
-            .filter(|c| busy.iter().all(|b| !b.contains(c)))
-            .collect()
-    };
-    let free = off(&[&rt.controller_cpus, &rt.plant_cpus]);
-    if free.is_empty() {
-        off(&[&rt.controller_cpus])
-    } else {
-        free
-    }
-}
-
-/// Runs the live process of `setup`: subscribes, pins itself ([`live_cpus`]), starts the
+/// Runs the live process of `setup`: subscribes, pins itself ([`crate::hil::setup::tool_cpus`]), starts the
 /// server on `address`, calls `on_listening` with the address it listens on, with
 /// `wait_for_viewer` waits until a client subscribes to a channel (or a stop signal comes),
 /// calls `on_ready`, and serves until SIGINT/SIGTERM or until every publisher is gone.
@@ -353,7 +321,7 @@ pub fn run_live(
     // Normal scheduling, no locked memory; the affinity before the server's threads exist,
     // so they inherit it.
     let options = rsm_ipc::realtime::RealtimeOptions {
-        cpus: live_cpus(&setup.config.run.realtime),
+        cpus: crate::hil::setup::tool_cpus(&setup.config.run.realtime),
         ..Default::default()
     };
     let warnings = rsm_ipc::realtime::apply(&options).map_err(|source| SetupError::Realtime {

@@ -157,6 +157,40 @@ pub fn placed_cpus(
     }
 }
 
+/// The CPUs of the processes beside plant, controller and recorder that must keep off the
+/// real-time CPU (the live process, and the launcher once the set is started):
+/// `run.realtime.recorder_cpus` if set; otherwise, when the controller (or the plant) is
+/// pinned, the allowed CPUs without the controller's and the plant's (without the
+/// controller's only, if that leaves none); otherwise the placement's choice for the
+/// recorder ([`placed_cpus`]). Empty: no pinning.
+pub fn tool_cpus(rt: &rsm_config::RealtimeConfig) -> Vec<usize> {
+    if !rt.recorder_cpus.is_empty() {
+        return rt.recorder_cpus.clone();
+    }
+    if rt.controller_cpus.is_empty() && rt.plant_cpus.is_empty() {
+        // The placement's choice for the recorder (`shared_cpu`: off plant and controller).
+        return placed_cpus(
+            rt,
+            Role::Recorder,
+            rsm_ipc::realtime::allowed_cpus().as_deref(),
+        );
+    }
+    let allowed = rsm_ipc::realtime::allowed_cpus().unwrap_or_default();
+    let off = |busy: &[&Vec<usize>]| -> Vec<usize> {
+        allowed
+            .iter()
+            .copied()
+            .filter(|c| busy.iter().all(|b| !b.contains(c)))
+            .collect()
+    };
+    let free = off(&[&rt.controller_cpus, &rt.plant_cpus]);
+    if free.is_empty() {
+        off(&[&rt.controller_cpus])
+    } else {
+        free
+    }
+}
+
 /// The role of a process in the set.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Role {
