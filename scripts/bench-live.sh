@@ -23,6 +23,10 @@
 #                                     # client and of this script (default: all but the
 #                                     # highest, the controller's; CLIENT_CPUS= : no pinning)
 #   CONFIG=my.toml scripts/bench-live.sh     # another configuration (default config/default.toml)
+#   ROUNDS=3 scripts/bench-live.sh    # the cases in turn, 3 times over (the VM's state drifts
+#                                     # within minutes); then per case: the misses of all its
+#                                     # cycles, the median percentiles, and their ratio to the
+#                                     # reference's (off)
 #
 # Needs the virtual environment of scripts/setup-python.sh (websockets) for the client.
 # Builds the release binaries first (BUILD=0: uses those in target/release). Recordings go to a temporary directory (removed at the
@@ -30,6 +34,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 duration="${DURATION:-60}"
+rounds="${ROUNDS:-1}"
 if [ "${BUILD:-1}" != 0 ]; then
   cargo build --release --quiet --bin rsm-hil --bin plant --bin controller --bin recorder --bin live
 fi
@@ -63,7 +68,8 @@ if [ -n "$client_cpus" ]; then
   client_prefix=(taskset -c "$client_cpus")
   taskset -pc "$client_cpus" $$ >/dev/null
 fi
-for case in ${CASES:-off none reader lean stalled busy}; do
+# ROUNDS times over the list of cases.
+for _round in $(seq "$rounds"); do for case in ${CASES:-off none reader lean stalled busy}; do
   live_args=()
   client_pid=""
   : >"$scratch/client.out"
@@ -116,9 +122,9 @@ for case in ${CASES:-off none reader lean stalled busy}; do
     client_pid=""
   fi
   rm -f "$scratch/run.mcap" "$scratch/ready"
-  "$python" - "$case" "$load" "$peak_kb" "$scratch/summary" "$scratch/client.out" <<'PY'
+  "$python" - "$case" "$load" "$peak_kb" "$scratch/summary" "$scratch/client.out" "$scratch/rows.jsonl" <<'PY'
 import json, sys
-case, load, peak_kb, summary_path, client_path = sys.argv[1:6]
+case, load, peak_kb, summary_path, client_path, rows_path = sys.argv[1:7]
 s = json.loads(open(summary_path).read().strip().splitlines()[-1])
 t = s["turnaround_us"]
 per_100k = s["deadline_misses"] * 1e5 / max(s["cycles"], 1)
@@ -133,5 +139,35 @@ if case in ("reader", "lean") and lines:
 rss = "-" if case in ("off", "busy") else f"{int(peak_kb) / 1024:.1f}"
 print(f"| {label} | {s['cycles']} | {s['deadline_misses']} | {per_100k:.0f} | "
       f"{t['p50']:.1f} | {t['p99']:.1f} | {t['p999']:.1f} | {t['max']:.0f} | {read} | {rss} | {load} |")
+with open(rows_path, "a") as f:
+    f.write(json.dumps({"case": case, "label": label, "cycles": s["cycles"],
+                        "misses": s["deadline_misses"], "p50": t["p50"], "p99": t["p99"],
+                        "p999": t["p999"], "max": t["max"]}) + "\n")
 PY
-done
+done; done
+if [ "$rounds" -gt 1 ]; then
+  "$python" - "$scratch/rows.jsonl" "$rounds" <<'PY'
+import json, statistics, sys
+rows = [json.loads(line) for line in open(sys.argv[1])]
+cases = list(dict.fromkeys(r["case"] for r in rows))
+def median(case, key):
+    return statistics.median(r[key] for r in rows if r["case"] == case)
+print()
+print(f"Per case over {sys.argv[2]} rounds (misses of all its cycles; median percentiles; "
+      "in brackets the ratio to the reference's median):")
+print()
+print("| live view | cycles | misses | per 100k | p50 us | p99 us | p99.9 us | max us |")
+print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+for case in cases:
+    mine = [r for r in rows if r["case"] == case]
+    cycles = sum(r["cycles"] for r in mine)
+    misses = sum(r["misses"] for r in mine)
+    cells = []
+    for key in ("p50", "p99", "p999"):
+        value = median(case, key)
+        ratio = f" ({value / median('off', key):.2f})" if "off" in cases else ""
+        cells.append(f"{value:.1f}{ratio}")
+    print(f"| {mine[0]['label']} | {cycles} | {misses} | {misses * 1e5 / max(cycles, 1):.1f} | "
+          f"{' | '.join(cells)} | {max(r['max'] for r in mine):.0f} |")
+PY
+fi

@@ -797,8 +797,9 @@ fn start_set(specs: &[ProcessSpec]) -> Result<ProcessSet, LaunchError> {
 /// on the real-time CPU would preempt the controller. The children keep their own masks.
 /// When the other CPUs are busy (a viewer on this machine) the scheduler puts a waking
 /// unpinned task on the real-time CPU, where it runs for milliseconds before the controller
-/// gets the CPU back (measured: such tasks made most of the misses of a run with a reading
-/// live client, `scripts/bench-live.sh`).
+/// gets the CPU back (measured with the benchmark's sampling loop and its reading live
+/// client unpinned: 140 misses per 100k, against 0-7 with them pinned,
+/// `scripts/bench-live.sh`).
 fn keep_off_the_real_time_cpu(rt: &rsm_config::RealtimeConfig) {
     let cpus = crate::hil::setup::tool_cpus(rt);
     match rsm_ipc::realtime::pin_process_to_cpus(&cpus) {
